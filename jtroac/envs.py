@@ -1,0 +1,157 @@
+"""Environments: Brax's MJX locomotion tasks, a pure-JAX pendulum, and our own auto-reset.
+
+Brax's AutoResetWrapper restores one cached start state (brax issues 167/275), overwrites
+the final observation with the first one, and sets `done` at a time limit too. Ours draws a
+fresh random start each episode, keeps the pre-reset observation as `next_obs`, and
+separates termination (not bootstrapped) from truncation at the time limit (bootstrapped).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+from flax import struct
+
+MJX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")
+ENVS = MJX_ENVS + ("pendulum",)
+PHYSICS = ("brax", "fast")
+
+
+class Pendulum(Env):
+    """Swing-up with Gym Pendulum-v1's dynamics and reward; actions in [-1, 1] scale to +-2 N m."""
+
+    max_speed, max_torque, dt, g, m, l = 8.0, 2.0, 0.05, 10.0, 1.0, 1.0
+
+    def reset(self, rng: jax.Array) -> State:
+        k1, k2 = jax.random.split(rng)
+        theta = jax.random.uniform(k1, (), minval=-jnp.pi, maxval=jnp.pi)
+        theta_dot = jax.random.uniform(k2, (), minval=-1.0, maxval=1.0)
+        q = jnp.stack([theta, theta_dot])
+        return State(pipeline_state=q, obs=self._obs(q), reward=jnp.float32(0.0), done=jnp.float32(0.0))
+
+    def step(self, state: State, action: jax.Array) -> State:
+        theta, theta_dot = state.pipeline_state
+        u = jnp.clip(action[0], -1.0, 1.0) * self.max_torque
+        angle = (theta + jnp.pi) % (2 * jnp.pi) - jnp.pi
+        cost = angle**2 + 0.1 * theta_dot**2 + 0.001 * u**2
+        theta_dot = theta_dot + (3 * self.g / (2 * self.l) * jnp.sin(theta) + 3.0 / (self.m * self.l**2) * u) * self.dt
+        theta_dot = jnp.clip(theta_dot, -self.max_speed, self.max_speed)
+        q = jnp.stack([theta + theta_dot * self.dt, theta_dot])
+        return state.replace(pipeline_state=q, obs=self._obs(q), reward=-cost, done=jnp.float32(0.0))
+
+    @staticmethod
+    def _obs(q):
+        return jnp.stack([jnp.cos(q[0]), jnp.sin(q[0]), q[1]])
+
+    @property
+    def observation_size(self) -> int:
+        return 3
+
+    @property
+    def action_size(self) -> int:
+        return 1
+
+    @property
+    def backend(self) -> str:
+        return "jax"
+
+
+def make_env(name: str, physics: str = "brax") -> Env:
+    """The raw (unwrapped) environment; MJX envs use backend='mjx'."""
+    if name not in ENVS:
+        raise ValueError(f"--env must be one of {', '.join(ENVS)}, got {name!r}")
+    if physics not in PHYSICS:
+        raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
+    if name == "pendulum":
+        return Pendulum()
+    from brax import envs as brax_envs  # deferred: importing MJX is slow and pendulum needs none
+
+    env = brax_envs.get_environment(name, backend="mjx")
+    if physics == "fast":
+        import mujoco
+
+        # The settings Brax itself uses for ant under MJX (brax/envs/ant.py).
+        env.sys = env.sys.tree_replace(
+            {
+                "opt.solver": mujoco.mjtSolver.mjSOL_NEWTON,
+                "opt.disableflags": env.sys.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_EULERDAMP,
+                "opt.iterations": 1,
+                "opt.ls_iterations": 4,
+            }
+        )
+    return env
+
+
+def strip_weak_types(tree):
+    """Concrete dtypes, so a scan carry built from `reset` matches what `step` returns."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
+def step_keeping_types(env: Env, state: State, action: jax.Array) -> State:
+    """env.step with every leaf cast back to the input's dtype (Brax's steps return weak types)."""
+    return jax.tree_util.tree_map(lambda old, new: new.astype(old.dtype), state, env.step(state, action))
+
+
+@struct.dataclass
+class EnvState:
+    inner: State
+    steps: jax.Array  # steps taken in the current episode
+    episode_return: jax.Array  # undiscounted return so far in the current episode
+    key: jax.Array  # for the next episode's random start
+
+
+class Step(NamedTuple):
+    """One transition as the learner and the metrics see it."""
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array  # the pre-reset observation, also at a time limit
+    terminated: jax.Array  # true termination: the critic target does not bootstrap
+    done: jax.Array  # the episode ended (terminated or truncated): the env was reset
+    episode_return: jax.Array  # the ended episode's return where done, else 0
+
+
+class AutoReset:
+    """Episodes of at most `episode_length` steps, each from a fresh random start."""
+
+    def __init__(self, env: Env, episode_length: int):
+        self.env = env
+        self.episode_length = episode_length
+        self.action_size = env.action_size
+        # eval_shape: Brax's observation_size runs reset eagerly (20-50 s for MJX on a CPU).
+        self.observation_size = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+
+    def reset(self, key) -> EnvState:
+        key, start = jax.random.split(key)
+        inner = strip_weak_types(self.env.reset(start))
+        return EnvState(inner=inner, steps=jnp.int32(0), episode_return=jnp.float32(0.0), key=key)
+
+    def step(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Step]:
+        inner = step_keeping_types(self.env, state.inner, action)
+        steps = state.steps + 1
+        episode_return = state.episode_return + inner.reward
+        terminated = inner.done > 0
+        done = terminated | (steps >= self.episode_length)
+        # Under vmap this reset runs every step and a select keeps it only where done.
+        fresh = self.reset(state.key)
+        step_state = EnvState(
+            inner=inner,
+            steps=steps,
+            episode_return=episode_return,
+            key=fresh.key,
+        )
+        next_state = jax.tree_util.tree_map(lambda r, x: jnp.where(done, r, x), fresh, step_state)
+        transition = Step(
+            obs=state.inner.obs,
+            action=action,
+            reward=inner.reward.astype(jnp.float32),
+            next_obs=inner.obs,
+            terminated=terminated,
+            done=done,
+            episode_return=jnp.where(done, episode_return, 0.0),
+        )
+        return next_state, transition

@@ -1,0 +1,144 @@
+"""SAC's learner (Haarnoja et al. 2018/2019, as in the official OAC code): losses and one update.
+
+Twin critics with Polyak targets, the critic target's lower bound `Q_LB` with `beta_LB`
+(beta_LB = -1 is clipped double-Q), a tanh-Gaussian actor and automatic temperature with
+target entropy -|A|. Shared unchanged by SAC, OAC and TROAC.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jtroac.config import HParams
+from jtroac.networks import Actor, Critic, confidence_bound, tanh_gaussian_sample
+
+
+class Networks(NamedTuple):
+    actor: Actor
+    critic: Critic
+
+
+def make_networks(hidden: Sequence[int], action_size: int) -> Networks:
+    return Networks(actor=Actor(tuple(hidden), action_size), critic=Critic(tuple(hidden)))
+
+
+class Batch(NamedTuple):
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    terminated: jax.Array
+
+
+@struct.dataclass
+class Learner:
+    actor_params: dict
+    critic_params: dict
+    target_critic_params: dict
+    log_temperature: jax.Array
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    temperature_opt: optax.OptState
+
+
+class Losses(NamedTuple):
+    critic: jax.Array
+    actor: jax.Array
+    temperature_loss: jax.Array
+    entropy: jax.Array  # -E[log pi(a|s)] over the batch
+    temperature: jax.Array  # the temperature this step used
+
+
+def _adam(learning_rate):
+    # inject_hyperparams keeps the rate in the optimiser state: a traced, vmappable leaf.
+    return optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
+
+
+def init(key, nets: Networks, hp: HParams, observation_size: int, action_size: int) -> Learner:
+    k_actor, k_critic = jax.random.split(key)
+    obs = jnp.zeros((observation_size,))
+    act = jnp.zeros((action_size,))
+    actor_params = nets.actor.init(k_actor, obs)
+    critic_params = nets.critic.init(k_critic, obs, act)
+    log_temperature = jnp.float32(0.0)  # temperature 1, as the official code
+    return Learner(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_critic_params=critic_params,
+        log_temperature=log_temperature,
+        actor_opt=_adam(hp.lr_actor).init(actor_params),
+        critic_opt=_adam(hp.lr_critic).init(critic_params),
+        temperature_opt=_adam(hp.lr_temperature).init(log_temperature),
+    )
+
+
+def critic_target(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams, temperature):
+    """r + gamma (1 - terminated) (Q_LB_target(s', a') - temperature log pi(a'|s')), a' ~ pi(s')."""
+    mu, std = nets.actor.apply(learner.actor_params, batch.next_obs)
+    next_action, next_log_prob = tanh_gaussian_sample(key, mu, std)
+    q_next = nets.critic.apply(learner.target_critic_params, batch.next_obs, next_action)
+    soft_value = confidence_bound(q_next, hp.beta_lb) - temperature * next_log_prob
+    not_terminal = 1.0 - batch.terminated.astype(jnp.float32)
+    return hp.reward_scale * batch.reward + hp.gamma * not_terminal * soft_value
+
+
+def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> tuple[Learner, Losses]:
+    """One gradient step of critics, actor and temperature on one batch, then the Polyak step."""
+    k_target, k_actor = jax.random.split(key)
+    temperature = jnp.exp(learner.log_temperature)
+    target = jax.lax.stop_gradient(critic_target(nets, learner, batch, k_target, hp, temperature))
+
+    def critic_loss(params):
+        q = nets.critic.apply(params, batch.obs, batch.action)  # [B, 2]
+        # one MSE per critic, summed (rlkit's qf1_loss + qf2_loss)
+        return jnp.sum(jnp.mean((q - target[:, None]) ** 2, axis=0))
+
+    def actor_loss(params):
+        mu, std = nets.actor.apply(params, batch.obs)
+        action, log_prob = tanh_gaussian_sample(k_actor, mu, std)
+        q = nets.critic.apply(learner.critic_params, batch.obs, action)
+        return jnp.mean(temperature * log_prob - confidence_bound(q, hp.beta_lb)), log_prob
+
+    (loss_actor, log_prob), actor_grads = jax.value_and_grad(actor_loss, has_aux=True)(learner.actor_params)
+    loss_critic, critic_grads = jax.value_and_grad(critic_loss)(learner.critic_params)
+
+    target_entropy = -float(nets.actor.action_size)
+    entropy_gap = jax.lax.stop_gradient(log_prob + target_entropy)
+
+    def temperature_loss(log_temperature):
+        return -jnp.mean(log_temperature * entropy_gap)
+
+    loss_temperature, temperature_grad = jax.value_and_grad(temperature_loss)(learner.log_temperature)
+
+    def step(adam, grads, opt_state, params):
+        updates, opt_state = adam.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state
+
+    actor_params, actor_opt = step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
+    critic_params, critic_opt = step(_adam(hp.lr_critic), critic_grads, learner.critic_opt, learner.critic_params)
+    log_temperature, temperature_opt = step(
+        _adam(hp.lr_temperature), temperature_grad, learner.temperature_opt, learner.log_temperature
+    )
+    target_critic_params = optax.incremental_update(critic_params, learner.target_critic_params, hp.tau)
+    learner = Learner(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_critic_params=target_critic_params,
+        log_temperature=log_temperature,
+        actor_opt=actor_opt,
+        critic_opt=critic_opt,
+        temperature_opt=temperature_opt,
+    )
+    losses = Losses(
+        critic=loss_critic,
+        actor=loss_actor,
+        temperature_loss=loss_temperature,
+        entropy=-jnp.mean(log_prob),
+        temperature=temperature,
+    )
+    return learner, losses

@@ -1,0 +1,73 @@
+"""Tanh-Gaussian actor and a twin critic held as one ensemble (one fused call for both Q's)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the official OAC / rlkit clamp
+NUM_CRITICS = 2
+
+
+class MLP(nn.Module):
+    hidden: Sequence[int]
+    out: int
+
+    @nn.compact
+    def __call__(self, x):
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(self.out)(x)
+
+
+class Actor(nn.Module):
+    """Returns the pre-tanh Gaussian's mean and std."""
+
+    hidden: Sequence[int]
+    action_size: int
+
+    @nn.compact
+    def __call__(self, obs):
+        out = MLP(self.hidden, 2 * self.action_size)(obs)
+        mu, log_std = jnp.split(out, 2, axis=-1)
+        log_std = jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+        return mu, jnp.exp(log_std)
+
+
+class Critic(nn.Module):
+    """Q(s, a) for NUM_CRITICS independently initialised networks: output [..., NUM_CRITICS]."""
+
+    hidden: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs, action):
+        ensemble = nn.vmap(
+            MLP,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=-1,
+            axis_size=NUM_CRITICS,
+        )
+        x = jnp.concatenate([obs, action], axis=-1)
+        return ensemble(self.hidden, 1)(x)[..., 0, :]
+
+
+def tanh_gaussian_sample(key, mu, std):
+    """A reparameterised sample tanh(mu + std * eps) and its log-density (rlkit's TanhNormal)."""
+    eps = jax.random.normal(key, mu.shape, mu.dtype)
+    pre_tanh = mu + std * eps
+    log_prob = jnp.sum(-0.5 * eps**2 - jnp.log(std) - 0.5 * jnp.log(2 * jnp.pi), axis=-1)
+    # log|d tanh(u)/du| = 2 (log 2 - u - softplus(-2u)), numerically stable
+    log_det = jnp.sum(2.0 * (jnp.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh)), axis=-1)
+    return jnp.tanh(pre_tanh), log_prob - log_det
+
+
+def confidence_bound(q: jax.Array, beta: jax.Array) -> jax.Array:
+    """mean + beta * |Q1 - Q2| / 2 over the last axis: beta_LB = -1 is the min; beta_UB gives Eq. 1."""
+    mean = jnp.mean(q, axis=-1)
+    spread = jnp.abs(q[..., 0] - q[..., 1]) / 2.0
+    return mean + beta * spread

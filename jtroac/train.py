@@ -1,0 +1,186 @@
+"""The training program: make_train(config) -> Trainer(init, run_epoch), and the CLI's main.
+
+Everything an agent owns (learner, replay buffer, environments, RNG, metric accumulators) is
+one pytree. An epoch is one jitted `lax.scan` over vector steps of all agents at once
+(`vmap` over the agent axis); control returns to the host only between epochs, to log.
+
+Schedule: Algorithm 1 writes collection and training as two loops and the official OAC code
+alternates 1000 env steps with 1000 gradient steps; we interleave one vector step of
+`num_envs` env steps with its `num_envs * utd` gradient steps, the same ratio on fresher data.
+The global vector-step counter is not part of the vmapped state, so the warm-up gates below
+are real `lax.cond`s (not selects that would run both branches) under the agent vmap.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jtroac import buffer as replay
+from jtroac import learner as learner_lib
+from jtroac import metrics
+from jtroac.config import Config, HParams
+from jtroac.envs import AutoReset, EnvState, make_env, step_keeping_types, strip_weak_types
+from jtroac.exploration import Exploration, explore
+from jtroac.networks import confidence_bound
+
+
+@struct.dataclass
+class AgentState:
+    learner: learner_lib.Learner
+    buffer: replay.Buffer
+    env: EnvState  # [num_envs]
+    previous_action: jax.Array  # [num_envs, A]: the last action, for the discontinuity cost
+    has_previous: jax.Array  # [num_envs]: the last action belongs to this episode and was explored
+    key: jax.Array
+    acc: metrics.Accumulator
+
+
+class Trainer(NamedTuple):
+    config: Config
+    env: AutoReset
+    nets: learner_lib.Networks
+    init: Callable  # (key, hparams) -> AgentState, for one agent
+    agent_step: Callable  # (state, hparams, t) -> AgentState, one vector step of one agent
+    run_epoch: Callable  # (states [agents], hparams [agents], t0) -> (states, summaries)
+    evaluate: Callable  # (actor_params, key) -> returns [eval_episodes], for one agent
+
+
+def default_episode_length(env: str) -> int:
+    return 200 if env == "pendulum" else 1000
+
+
+def make_train(config: Config, env=None) -> Trainer:
+    """Builds the pure functions of one run. `env` overrides the raw environment (tests)."""
+    raw_env = env if env is not None else make_env(config.env, config.physics)
+    env = AutoReset(raw_env, config.episode_length)
+    nets = learner_lib.make_networks(config.hidden, env.action_size)
+    num_envs, updates = config.num_envs, config.updates_per_step
+
+    def init(key, hp: HParams) -> AgentState:
+        k_learner, k_env, k_agent = jax.random.split(key, 3)
+        learner = learner_lib.init(k_learner, nets, hp, env.observation_size, env.action_size)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, num_envs))
+        obs = jnp.zeros((env.observation_size,), jnp.float32)
+        action = jnp.zeros((env.action_size,), jnp.float32)
+        example = learner_lib.Batch(obs, action, jnp.float32(0), obs, jnp.bool_(False))
+        return AgentState(
+            learner=learner,
+            buffer=replay.init(example, config.buffer_size),
+            env=env_state,
+            previous_action=jnp.zeros((num_envs, env.action_size), jnp.float32),
+            has_previous=jnp.zeros((num_envs,), jnp.bool_),
+            key=k_agent,
+            acc=metrics.init(env.action_size, config.k_max),
+        )
+
+    def exploration_means(learner, hp, obs, mu, std) -> Exploration:
+        def one_state(o, m, s):
+            def q_ub(pre_tanh_action):  # current critics, pre-tanh action (official OAC code)
+                q = nets.critic.apply(learner.critic_params, o, jnp.tanh(pre_tanh_action))
+                return confidence_bound(q, hp.beta_ub)
+
+            return explore(
+                q_ub, m, s, delta=hp.delta, alpha=hp.alpha, max_backtracks=hp.max_backtracks, line_search=hp.line_search
+            )
+
+        return jax.vmap(one_state)(obs, mu, std)
+
+    def learn(state: AgentState, buffer, hp, key):
+        def one_update(learner, k):
+            k_sample, k_update = jax.random.split(k)
+            batch = replay.sample(buffer, k_sample, config.batch_size)
+            return learner_lib.update(nets, learner, batch, k_update, hp)
+
+        learner, losses = jax.lax.scan(one_update, state.learner, jax.random.split(key, updates))
+        return learner, metrics.add_losses(state.acc, losses)
+
+    def agent_step(state: AgentState, hp: HParams, t) -> AgentState:
+        key, k_noise, k_learn = jax.random.split(state.key, 3)
+        obs = state.env.inner.obs
+        mu, std = nets.actor.apply(state.learner.actor_params, obs)
+        # Warm-up: the first `warmup` transitions come from the unshifted policy pi_T.
+        exploring = t * num_envs >= config.warmup
+        zeros = jnp.zeros((num_envs,), jnp.float32)
+        search = jax.lax.cond(
+            exploring,
+            lambda: exploration_means(state.learner, hp, obs, mu, std),
+            lambda: Exploration(mean=mu, j=jnp.zeros((num_envs,), jnp.int32), q_mu=zeros, q_mean=zeros),
+        )
+        action = jnp.tanh(search.mean + std * jax.random.normal(k_noise, mu.shape))
+        env_state, step = jax.vmap(env.step)(state.env, action)
+        buffer = replay.add(
+            state.buffer, learner_lib.Batch(step.obs, step.action, step.reward, step.next_obs, step.terminated)
+        )
+        acc = jax.lax.cond(
+            exploring,
+            lambda a: metrics.add_exploration(a, action, state.previous_action, state.has_previous, search, hp),
+            lambda a: a,
+            state.acc,
+        )
+        state = state.replace(acc=metrics.add_episodes(acc, step.done, step.episode_return))
+        learning = (t + 1) * num_envs >= config.warmup
+        learner, acc = jax.lax.cond(
+            learning,
+            lambda s: learn(s, buffer, hp, k_learn),
+            lambda s: (s.learner, s.acc),
+            state,
+        )
+        return state.replace(
+            learner=learner,
+            buffer=buffer,
+            env=env_state,
+            previous_action=action,
+            has_previous=~step.done & exploring,
+            key=key,
+            acc=acc,
+        )
+
+    def evaluate(actor_params, key) -> jax.Array:
+        """Deterministic tanh(mu) returns of `eval_episodes` episodes run as one batch."""
+        n = config.eval_episodes
+        inner = strip_weak_types(jax.vmap(raw_env.reset)(jax.random.split(key, n)))
+        carry = (inner, jnp.zeros((n,), jnp.float32), jnp.ones((n,), jnp.bool_), jnp.int32(0))
+
+        def running(carry):
+            _, _, alive, t = carry
+            return alive.any() & (t < config.episode_length)
+
+        def step(carry):
+            inner, returns, alive, t = carry
+            mu, _ = nets.actor.apply(actor_params, inner.obs)
+            inner = jax.vmap(lambda s, a: step_keeping_types(raw_env, s, a))(inner, jnp.tanh(mu))
+            returns = returns + jnp.where(alive, inner.reward, 0.0)
+            return inner, returns, alive & ~(inner.done > 0), t + 1
+
+        return jax.lax.while_loop(running, step, carry)[1]
+
+    def run_epoch(states: AgentState, hparams: HParams, t0):
+        """One epoch of all agents: steps_per_epoch vector steps, then evaluation and summaries."""
+
+        def vector_step(states, t):
+            return jax.vmap(agent_step, in_axes=(0, 0, None))(states, hparams, t), None
+
+        states, _ = jax.lax.scan(vector_step, states, t0 + jnp.arange(config.steps_per_epoch, dtype=jnp.int32))
+        keys = jax.vmap(jax.random.split)(states.key)
+        eval_returns = jax.vmap(evaluate)(states.learner.actor_params, keys[:, 1])
+        summaries = jax.vmap(metrics.summarize)(states.acc)
+        summaries["eval_return"] = eval_returns.mean(-1)
+        summaries["eval_return_std"] = eval_returns.std(-1)
+        fresh = jax.vmap(lambda _: metrics.init(env.action_size, config.k_max))(states.key)
+        return states.replace(key=keys[:, 0], acc=fresh), summaries
+
+    return Trainer(config, env, nets, init, agent_step, run_epoch, evaluate)
+
+
+def main(argv=None):
+    from jtroac.cli import main as cli_main
+
+    return cli_main(argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
