@@ -20,6 +20,7 @@ class Config:
     """Everything that sets a shape or a loop length, hence is static under jit."""
 
     env: str = "hopper"
+    total_steps: int = 1_500_000  # env steps per agent, warm-up included: a multiple of epoch_steps
     num_envs: int = 1  # environments per agent
     utd: float = 1.0  # gradient steps per environment step; num_envs * utd must be whole
     batch_size: int = 256  # Appendix B

@@ -20,6 +20,11 @@ ENVS = MJX_ENVS + ("pendulum",)
 PHYSICS = ("brax", "fast")
 
 
+def default_episode_length(name: str) -> int:
+    """Gym's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1."""
+    return 200 if name == "pendulum" else 1000
+
+
 class Pendulum(Env):
     """Swing-up with Gym Pendulum-v1's dynamics and reward; actions in [-1, 1] scale to +-2 N m."""
 

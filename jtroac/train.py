@@ -13,10 +13,15 @@ are real `lax.cond`s (not selects that would run both branches) under the agent 
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import sys
+import time
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jtroac import buffer as replay
@@ -47,10 +52,6 @@ class Trainer(NamedTuple):
     agent_step: Callable  # (state, hparams, t) -> AgentState, one vector step of one agent
     run_epoch: Callable  # (states [agents], hparams [agents], t0) -> (states, summaries)
     evaluate: Callable  # (actor_params, key) -> returns [eval_episodes], for one agent
-
-
-def default_episode_length(env: str) -> int:
-    return 200 if env == "pendulum" else 1000
 
 
 def make_train(config: Config, env=None) -> Trainer:
@@ -176,10 +177,93 @@ def make_train(config: Config, env=None) -> Trainer:
     return Trainer(config, env, nets, init, agent_step, run_epoch, evaluate)
 
 
-def main(argv=None):
-    from jtroac.cli import main as cli_main
+class Diverged(RuntimeError):
+    """An agent's losses or returns stopped being finite."""
 
-    return cli_main(argv)
+
+# Figures that must stay finite; train_return is NaN by design when no episode ended.
+MUST_BE_FINITE = ("critic_loss", "actor_loss", "temperature", "eval_return")
+
+
+def stack_agents(agents) -> tuple[jax.Array, HParams]:
+    """Per-agent PRNG keys (from each agent's own seed) and hyperparameters, stacked on axis 0."""
+    keys = jnp.stack([jax.random.PRNGKey(a.seed) for a in agents])
+    hparams = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[a.hparams.as_arrays() for a in agents])
+    return keys, hparams
+
+
+def check_finite(agents, epoch: int, summaries: dict):
+    for field in MUST_BE_FINITE:
+        values = np.asarray(summaries[field])
+        for i in np.flatnonzero(~np.isfinite(values)):
+            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}; stopping")
+
+
+def train(config: Config, agents, writer=None, log=print, env=None) -> list[dict]:
+    """Trains all agents in one compiled program, epoch by epoch; returns the metric rows."""
+    trainer = make_train(config, env)
+    keys, hparams = stack_agents(agents)
+    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    start = time.perf_counter()
+    epoch_fn = jax.jit(trainer.run_epoch, donate_argnums=0).lower(states, hparams, jnp.int32(0)).compile()
+    compile_s = time.perf_counter() - start
+    log(f"compiled {len(agents)} agent(s) in {compile_s:.1f} s")
+    rows = []
+    num_epochs = config_epochs(config)
+    for epoch in range(num_epochs):
+        start = time.perf_counter()
+        states, summaries = epoch_fn(states, hparams, jnp.int32(epoch * config.steps_per_epoch))
+        summaries = jax.device_get(summaries)
+        seconds = time.perf_counter() - start
+        env_steps = (epoch + 1) * config.steps_per_epoch * config.num_envs
+        timing = {
+            "epoch_seconds": seconds,
+            "compile_seconds": compile_s,
+            "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
+        }
+        epoch_rows = writer.write_epoch(epoch, env_steps, timing, summaries) if writer else []
+        rows.extend(epoch_rows)
+        log(progress_line(epoch, num_epochs, env_steps, agents, summaries, timing))
+        check_finite(agents, epoch, summaries)
+    return rows
+
+
+def config_epochs(config: Config) -> int:
+    return config.total_steps // config.epoch_steps
+
+
+def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> str:
+    parts = [f"epoch {epoch + 1}/{num_epochs}", f"steps {env_steps}"]
+    for algo in dict.fromkeys(a.algo for a in agents):
+        idx = [i for i, a in enumerate(agents) if a.algo == algo]
+        ev = np.nanmean(np.asarray(summaries["eval_return"])[idx])
+        tr = np.asarray(summaries["train_return"])[idx]
+        tr = np.nanmean(tr) if np.isfinite(tr).any() else float("nan")
+        parts.append(f"{algo} eval {ev:.1f} train {tr:.1f}")
+    parts.append(f"{timing['env_steps_per_s']:.0f} env steps/s")
+    return " | ".join(parts)
+
+
+def main(argv=None) -> int:
+    from jtroac import cli
+    from jtroac.rundir import RunWriter
+
+    args = cli.parse(argv)
+    try:
+        config = cli.config(args)
+        agents = cli.agents(args)
+    except cli.UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    out = args.out or os.path.join("runs", f"{args.env}-{args.algo.replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}")
+    writer = RunWriter(out, config, agents, extra={"args": dataclasses.asdict(args)})
+    print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
+    try:
+        train(config, agents, writer, log=lambda line: print(line, flush=True))
+    except Diverged as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

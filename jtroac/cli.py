@@ -1,0 +1,213 @@
+"""Command line: typed options (tyro), one-line validation errors, and the agents of a sweep.
+
+Options that take comma-separated values (`--algo sac,oac,troac`, `--delta 5,10`) make a
+grid; every combination times every seed is one agent of the same compiled program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from typing import Optional
+
+from jtroac.config import ALGOS, Config, HParams, preset
+from jtroac.envs import ENVS, PHYSICS, default_episode_length
+
+
+class UsageError(ValueError):
+    """Bad command-line input: printed as one line, never as a traceback."""
+
+
+@dataclasses.dataclass
+class Args:
+    """Train SAC, OAC or TROAC on an MJX locomotion task (or pendulum), many agents in one program."""
+
+    algo: str = "troac"
+    """sac, oac or troac; a comma-separated list trains each (e.g. sac,oac,troac)."""
+    env: str = "hopper"
+    """hopper, halfcheetah, ant, walker2d, humanoid (MJX) or pendulum (pure JAX, for CPUs)."""
+    seeds: int = 1
+    """Independent agents per algorithm and grid point, vmapped in one compiled program."""
+    seed: int = 0
+    """First seed; agent i uses seed + i, so an agent is the same alone or in a sweep."""
+    steps: int = 1_500_000
+    """Environment steps per agent, warm-up included (paper: 1.5M)."""
+    out: Optional[str] = None
+    """Run directory (default: runs/ENV-ALGO-TIMESTAMP)."""
+    num_envs: int = 1
+    """Environments per agent (paper: 1)."""
+    utd: float = 1.0
+    """Gradient steps per environment step; num-envs * utd must be a whole number."""
+    epoch_steps: int = 30_000
+    """Environment steps per agent between evaluations and logs (paper: 30 000, 50 epochs)."""
+    episode_length: Optional[int] = None
+    """Time limit in steps (default 1000; 200 for pendulum)."""
+    warmup: int = 10_000
+    """Warm-up transitions from the unshifted policy, with no gradient steps (paper: 10 000)."""
+    batch_size: int = 256
+    buffer_size: Optional[int] = None
+    """Replay capacity per agent (default: min(1e6, steps))."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of actor and critics."""
+    eval_episodes: int = 10
+    physics: str = "brax"
+    """brax: the env as Brax defines it; fast: Newton, 1 iteration, 4 line-search iterations, no Euler damping."""
+    delta: str = "23.5298"
+    """KL bound of the optimistic shift (Eq. 3); ignored by sac."""
+    beta_ub: str = "4.66"
+    """Optimism of the exploration UCB (Eq. 1); ignored by sac."""
+    beta_lb: str = "-1.0"
+    """Pessimism of the critic target and actor loss; -1 is min(Q1, Q2)."""
+    alpha: str = "0.5"
+    """TROAC's backtracking coefficient, in (0, 1)."""
+    K: str = "10"
+    """TROAC's maximum number of backtracking steps (K + 1 candidates), >= 0."""
+    gamma: str = "0.99"
+    tau: str = "0.005"
+    lr: str = "3e-4"
+    """Learning rate of actor, critics and temperature."""
+    reward_scale: str = "1.0"
+
+
+# CLI option -> HParams field, for the options that may be grids.
+GRID_OPTIONS = {
+    "delta": "delta",
+    "beta_ub": "beta_ub",
+    "beta_lb": "beta_lb",
+    "alpha": "alpha",
+    "K": "max_backtracks",
+    "gamma": "gamma",
+    "tau": "tau",
+    "lr": "lr",
+    "reward_scale": "reward_scale",
+}
+# Fields that do not change an algorithm's behaviour, so are left out of its agents' names.
+IRRELEVANT = {"sac": {"delta", "beta_ub", "alpha", "K"}, "oac": {"alpha", "K"}, "troac": set()}
+
+
+@dataclasses.dataclass(frozen=True)
+class Agent:
+    name: str
+    algo: str
+    seed: int
+    hparams: HParams
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _parse_list(name: str, text: str, kind=float) -> list:
+    try:
+        values = [kind(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"{_option(name)} takes {kind.__name__} values separated by commas, got {text!r}") from None
+    if not values:
+        raise UsageError(f"{_option(name)} needs at least one value")
+    return values
+
+
+def _check(condition: bool, message: str):
+    if not condition:
+        raise UsageError(message)
+
+
+def grids(args: Args) -> dict[str, list]:
+    """Each grid option's values, validated."""
+    values = {name: _parse_list(name, getattr(args, name), int if name == "K" else float) for name in GRID_OPTIONS}
+    for a in values["alpha"]:
+        _check(0.0 < a < 1.0, f"--alpha must be in (0, 1) (the backtracking coefficient), got {a:g}")
+    for k in values["K"]:
+        _check(k >= 0, f"--K must be an integer >= 0 (the number of backtracking steps), got {k}")
+    for d in values["delta"]:
+        _check(d >= 0.0, f"--delta must be >= 0 (0 is SAC's exploration), got {d:g}")
+    for g in values["gamma"]:
+        _check(0.0 <= g <= 1.0, f"--gamma must be in [0, 1], got {g:g}")
+    for t in values["tau"]:
+        _check(0.0 < t <= 1.0, f"--tau must be in (0, 1], got {t:g}")
+    for lr in values["lr"]:
+        _check(lr > 0.0, f"--lr must be > 0, got {lr:g}")
+    return values
+
+
+def agents(args: Args) -> list[Agent]:
+    """Every algorithm x grid point x seed, deduplicated where a field does not apply."""
+    algos = [a.strip() for a in args.algo.split(",") if a.strip()]
+    for algo in algos:
+        _check(algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)} (comma-separated), got {algo!r}")
+    _check(len(set(algos)) == len(algos), f"--algo lists an algorithm twice: {args.algo!r}")
+    _check(args.seeds >= 1, f"--seeds must be >= 1, got {args.seeds}")
+    values = grids(args)
+    varied = [name for name, vals in values.items() if len(vals) > 1]
+    result: dict[str, Agent] = {}
+    for algo in algos:
+        for combo in itertools.product(*values.values()):
+            point = dict(zip(values, combo))
+            fields = {GRID_OPTIONS[n]: v for n, v in point.items() if n != "lr"}
+            lr = point["lr"]
+            hparams = preset(algo, lr_actor=lr, lr_critic=lr, lr_temperature=lr, **fields)
+            label = "".join(f"-{n}{point[n]:g}" for n in varied if n not in IRRELEVANT[algo])
+            for i in range(args.seeds):
+                seed = args.seed + i
+                name = f"{algo}{label}-seed{seed}"
+                result.setdefault(name, Agent(name, algo, seed, hparams))
+    return list(result.values())
+
+
+def config(args: Args) -> Config:
+    """The static configuration, validated."""
+    _check(args.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {args.env!r}")
+    _check(args.physics in PHYSICS, f"--physics must be one of {', '.join(PHYSICS)}, got {args.physics!r}")
+    _check(args.num_envs >= 1, f"--num-envs must be >= 1, got {args.num_envs}")
+    _check(args.utd > 0, f"--utd must be > 0, got {args.utd:g}")
+    updates = args.num_envs * args.utd
+    _check(
+        updates >= 1 and math.isclose(updates, round(updates)),
+        f"--num-envs * --utd must be a whole number >= 1 (gradient steps per vector step), "
+        f"got {args.num_envs} * {args.utd:g} = {updates:g}",
+    )
+    _check(args.warmup >= 0, f"--warmup must be >= 0, got {args.warmup}")
+    _check(args.steps >= args.warmup, f"--steps must be at least --warmup ({args.warmup}), got {args.steps}")
+    _check(args.steps > 0, f"--steps must be > 0, got {args.steps}")
+    epoch_steps = min(args.epoch_steps, args.steps)
+    _check(epoch_steps > 0, f"--epoch-steps must be > 0, got {args.epoch_steps}")
+    _check(
+        epoch_steps % args.num_envs == 0,
+        f"--epoch-steps must be a multiple of --num-envs ({args.num_envs}), got {epoch_steps}",
+    )
+    _check(
+        args.steps % epoch_steps == 0,
+        f"--steps must be a multiple of --epoch-steps ({epoch_steps}), got {args.steps}",
+    )
+    _check(args.batch_size >= 1, f"--batch-size must be >= 1, got {args.batch_size}")
+    buffer_size = args.buffer_size if args.buffer_size is not None else min(1_000_000, args.steps)
+    _check(
+        buffer_size >= args.num_envs,
+        f"--buffer-size must be at least --num-envs ({args.num_envs}), got {buffer_size}",
+    )
+    _check(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
+    _check(all(w >= 1 for w in args.hidden) and args.hidden, f"--hidden must be positive widths, got {args.hidden}")
+    episode_length = args.episode_length if args.episode_length is not None else default_episode_length(args.env)
+    _check(episode_length >= 1, f"--episode-length must be >= 1, got {episode_length}")
+    return Config(
+        env=args.env,
+        total_steps=args.steps,
+        num_envs=args.num_envs,
+        utd=args.utd,
+        batch_size=args.batch_size,
+        buffer_size=buffer_size,
+        warmup=args.warmup,
+        hidden=tuple(args.hidden),
+        episode_length=episode_length,
+        epoch_steps=epoch_steps,
+        eval_episodes=args.eval_episodes,
+        k_max=max(grids(args)["K"]),
+        physics=args.physics,
+    )
+
+
+def parse(argv=None) -> Args:
+    import tyro
+
+    return tyro.cli(Args, args=argv)

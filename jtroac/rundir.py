@@ -1,0 +1,82 @@
+"""The run directory: config.json, metrics.csv (one row per epoch and agent), histograms.npz.
+
+Written after every epoch, so a run that stops early keeps everything up to its last epoch.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+
+import jax
+import numpy as np
+
+from jtroac.metrics import HISTOGRAM_BINS
+
+HISTOGRAMS = ("action_histogram", "j_histogram")
+
+
+def hparams_dict(hparams) -> dict:
+    return {k: np.asarray(v).item() for k, v in dataclasses.asdict(hparams).items()}
+
+
+class RunWriter:
+    def __init__(self, out: str, config, agents, extra: dict | None = None):
+        self.out = out
+        self.agents = agents
+        os.makedirs(out, exist_ok=True)
+        self.histograms = {name: [] for name in HISTOGRAMS}
+        self.boundary = []
+        self.columns = None
+        manifest = {
+            "config": dataclasses.asdict(config),
+            "agents": [
+                {"name": a.name, "algo": a.algo, "seed": a.seed, "hparams": hparams_dict(a.hparams)} for a in agents
+            ],
+            "jax": jax.__version__,
+            "devices": [str(d) for d in jax.devices()],
+            **(extra or {}),
+        }
+        with open(os.path.join(out, "config.json"), "w") as f:
+            json.dump(manifest, f, indent=2)
+        self.metrics_path = os.path.join(out, "metrics.csv")
+        if os.path.exists(self.metrics_path):
+            os.remove(self.metrics_path)
+
+    def write_epoch(self, epoch: int, env_steps: int, timing: dict, summaries: dict) -> list[dict]:
+        """Appends one row per agent; returns the rows."""
+        rows = []
+        per_dim = np.asarray(summaries["boundary_fraction_per_dim"])
+        for i, agent in enumerate(self.agents):
+            row = {"epoch": epoch, "agent": agent.name, "algo": agent.algo, "seed": agent.seed, "env_steps": env_steps}
+            row.update(timing)
+            for key, value in summaries.items():
+                value = np.asarray(value)
+                if key in HISTOGRAMS or value.ndim != 1:
+                    continue
+                row[key] = value[i].item()
+            for d in range(per_dim.shape[1]):
+                row[f"boundary_fraction_dim{d}"] = per_dim[i, d].item()
+            rows.append(row)
+        new = self.columns is None
+        if new:
+            self.columns = list(rows[0])
+        with open(self.metrics_path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.columns)
+            if new:
+                writer.writeheader()
+            writer.writerows(rows)
+        for name in HISTOGRAMS:
+            self.histograms[name].append(np.asarray(summaries[name]))
+        self.boundary.append(per_dim)
+        np.savez(
+            os.path.join(self.out, "histograms.npz"),
+            agents=np.array([a.name for a in self.agents]),
+            algos=np.array([a.algo for a in self.agents]),
+            bin_edges=np.linspace(-1.0, 1.0, HISTOGRAM_BINS + 1),
+            boundary_fraction_per_dim=np.stack(self.boundary),
+            **{name: np.stack(values) for name, values in self.histograms.items()},
+        )
+        return rows
