@@ -97,7 +97,7 @@ def strip_weak_types(tree):
 
 def step_keeping_types(env: Env, state: State, action: jax.Array) -> State:
     """env.step with every leaf cast back to the input's dtype (Brax's steps return weak types)."""
-    return jax.tree_util.tree_map(lambda old, new: new.astype(old.dtype), state, env.step(state, action))
+    return jax.tree_util.tree_map(lambda old, new: jnp.asarray(new, jnp.result_type(old)), state, env.step(state, action))
 
 
 @struct.dataclass
