@@ -45,21 +45,9 @@ class RunWriter:
         if os.path.exists(self.metrics_path):
             os.remove(self.metrics_path)
 
-    def write_epoch(self, epoch: int, env_steps: int, timing: dict, summaries: dict) -> list[dict]:
-        """Appends one row per agent; returns the rows."""
-        rows = []
+    def write_epoch(self, rows: list[dict], summaries: dict):
+        """Appends one epoch's rows (see `epoch_rows`) and rewrites the histograms."""
         per_dim = np.asarray(summaries["boundary_fraction_per_dim"])
-        for i, agent in enumerate(self.agents):
-            row = {"epoch": epoch, "agent": agent.name, "algo": agent.algo, "seed": agent.seed, "env_steps": env_steps}
-            row.update(timing)
-            for key, value in summaries.items():
-                value = np.asarray(value)
-                if key in HISTOGRAMS or value.ndim != 1:
-                    continue
-                row[key] = value[i].item()
-            for d in range(per_dim.shape[1]):
-                row[f"boundary_fraction_dim{d}"] = per_dim[i, d].item()
-            rows.append(row)
         new = self.columns is None
         if new:
             self.columns = list(rows[0])
@@ -79,4 +67,20 @@ class RunWriter:
             boundary_fraction_per_dim=np.stack(self.boundary),
             **{name: np.stack(values) for name, values in self.histograms.items()},
         )
-        return rows
+
+
+def epoch_rows(agents, epoch: int, env_steps: int, timing: dict, summaries: dict) -> list[dict]:
+    """One flat row per agent: every scalar of the summaries, boundary fractions per dimension."""
+    rows = []
+    per_dim = np.asarray(summaries["boundary_fraction_per_dim"])
+    for i, agent in enumerate(agents):
+        row = {"epoch": epoch, "agent": agent.name, "algo": agent.algo, "seed": agent.seed, "env_steps": env_steps}
+        row.update(timing)
+        for key, value in summaries.items():
+            value = np.asarray(value)
+            if key not in HISTOGRAMS and value.ndim == 1:
+                row[key] = value[i].item()
+        for d in range(per_dim.shape[1]):
+            row[f"boundary_fraction_dim{d}"] = per_dim[i, d].item()
+        rows.append(row)
+    return rows

@@ -31,6 +31,7 @@ from jtroac.config import Config, HParams
 from jtroac.envs import AutoReset, EnvState, make_env, step_keeping_types, strip_weak_types
 from jtroac.exploration import Exploration, explore
 from jtroac.networks import confidence_bound
+from jtroac.rundir import epoch_rows
 
 
 @struct.dataclass
@@ -221,8 +222,10 @@ def train(config: Config, agents, writer=None, log=print, env=None) -> list[dict
             "compile_seconds": compile_s,
             "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
         }
-        epoch_rows = writer.write_epoch(epoch, env_steps, timing, summaries) if writer else []
-        rows.extend(epoch_rows)
+        new_rows = epoch_rows(agents, epoch, env_steps, timing, summaries)
+        if writer is not None:
+            writer.write_epoch(new_rows, summaries)
+        rows.extend(new_rows)
         log(progress_line(epoch, num_epochs, env_steps, agents, summaries, timing))
         check_finite(agents, epoch, summaries)
     return rows

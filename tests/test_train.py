@@ -1,0 +1,114 @@
+"""The training program: vmap over agents, one compilation, learning on pendulum."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jtroac.cli import Agent
+from jtroac.config import Config, preset
+from jtroac.train import make_train, stack_agents, train
+
+TINY = Config(
+    env="pendulum",
+    total_steps=400,
+    hidden=(32, 32),
+    batch_size=32,
+    buffer_size=1000,
+    warmup=100,
+    episode_length=50,
+    epoch_steps=200,
+    eval_episodes=2,
+    k_max=10,
+)
+
+
+def agents_of(*algo_seed):
+    return [Agent(f"{a}-seed{s}", a, s, preset(a)) for a, s in algo_seed]
+
+
+def run_epochs(trainer, agents, epochs):
+    keys, hparams = stack_agents(agents)
+    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    epoch = jax.jit(trainer.run_epoch)
+    summaries = []
+    for e in range(epochs):
+        states, summary = epoch(states, hparams, jnp.int32(e * trainer.config.steps_per_epoch))
+        summaries.append(summary)
+    return states, summaries
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    return make_train(TINY)
+
+
+def test_vmapped_seeds_give_the_same_agent_as_each_seed_alone(trainer):
+    together, _ = run_epochs(trainer, agents_of(("troac", 0), ("troac", 1), ("troac", 2)), epochs=2)
+    alone, _ = run_epochs(trainer, agents_of(("troac", 1)), epochs=2)
+    pick = lambda tree, i: jax.tree_util.tree_map(lambda x: x[i], tree)
+    chex.assert_trees_all_close(pick(together.learner, 1), pick(alone.learner, 0), rtol=1e-4, atol=1e-5)
+    assert int(alone.acc.exploration_steps[0]) == 0  # reset after the epoch
+
+
+def test_sac_oac_troac_are_three_agents_of_one_compiled_program(trainer):
+    agents = agents_of(("sac", 0), ("oac", 0), ("troac", 0))
+    keys, hparams = stack_agents(agents)
+    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    epoch = jax.jit(chex.assert_max_traces(trainer.run_epoch, n=1))
+    for e in range(2):  # the second call must reuse the first compilation (no weak-type drift)
+        states, summary = epoch(states, hparams, jnp.int32(e * TINY.steps_per_epoch))
+    j_hist = np.asarray(summary["j_histogram"])
+    assert j_hist.shape == (3, TINY.k_max + 2)
+    # SAC and OAC never backtrack; every exploration step is counted once in the histogram
+    assert j_hist[0, 0] == j_hist[1, 0] == TINY.epoch_steps
+    np.testing.assert_array_equal(j_hist.sum(-1), np.asarray(summary["exploration_steps"]))
+    np.testing.assert_array_equal(np.asarray(summary["not_improving"]), 0)
+    # the three differ only by exploration, so their boundary fractions differ
+    boundary = np.asarray(summary["boundary_fraction"])
+    assert boundary[1] > boundary[0]
+
+
+def test_warmup_takes_no_gradient_steps_and_counts_no_exploration(trainer):
+    _, summaries = run_epochs(trainer, agents_of(("troac", 0)), epochs=1)
+    summary = summaries[0]
+    # vector steps t = 0..199 with warmup 100: learning from t = 99, exploring from t = 100
+    assert int(summary["gradient_steps"][0]) == TINY.epoch_steps - TINY.warmup + 1
+    assert int(summary["exploration_steps"][0]) == TINY.epoch_steps - TINY.warmup
+    assert int(np.asarray(summary["action_histogram"])[0].sum()) == (TINY.epoch_steps - TINY.warmup)
+
+
+def test_updates_per_vector_step_follow_num_envs_times_utd():
+    config = Config(**{**TINY.__dict__, "num_envs": 4, "utd": 0.5, "epoch_steps": 200, "warmup": 100})
+    trainer = make_train(config)
+    _, summaries = run_epochs(trainer, agents_of(("sac", 0)), epochs=1)
+    # 50 vector steps of 4 envs; learning from vector step 24 on ((t + 1) * 4 >= 100): 26 steps x 2 updates
+    assert int(summaries[0]["gradient_steps"][0]) == 26 * 2
+    assert int(summaries[0]["exploration_steps"][0]) == 25 * 4
+
+
+# Measured on the 2-core CPU (2026-12-14): after 14 000 steps the three agents' mean
+# evaluation returns were about -150 to -190 (random actions score about -1200).
+LEARNING_THRESHOLD = -400.0
+
+
+@pytest.mark.slow
+def test_sac_oac_and_troac_learn_pendulum():
+    config = Config(
+        env="pendulum",
+        total_steps=14_000,
+        hidden=(64, 64),
+        batch_size=128,
+        buffer_size=20_000,
+        warmup=1_000,
+        episode_length=200,
+        epoch_steps=2_000,
+        eval_episodes=10,
+    )
+    agents = agents_of(("sac", 0), ("oac", 0), ("troac", 0))
+    rows = train(config, agents, log=lambda line: None)
+    final = {r["algo"]: r["eval_return"] for r in rows if r["epoch"] == config.total_steps // config.epoch_steps - 1}
+    print("final evaluation returns:", final)
+    for algo, value in final.items():
+        assert value > LEARNING_THRESHOLD, f"{algo} reached only {value:.1f} on pendulum"
