@@ -9,6 +9,11 @@ import numpy as np
 
 from jtroac import buffer
 
+# Jitted once here: eager op-by-op dispatch of randint costs ~1 s a call on a CPU. JitTest
+# below runs add and sample both with and without jit.
+add = jax.jit(buffer.add)
+sample = jax.jit(buffer.sample, static_argnums=2)
+
 
 def example():
     return {"obs": jnp.zeros((2,), jnp.float32), "done": jnp.bool_(False), "step": jnp.int32(0)}
@@ -36,7 +41,7 @@ def test_init_is_empty_with_capacity_rows_shaped_like_the_example():
 
 
 def test_add_writes_rows_at_the_position_and_advances_it():
-    buf = buffer.add(buffer.init(example(), 5), items(0, 3))
+    buf = add(buffer.init(example(), 5), items(0, 3))
     assert int(buf.position) == 3 and int(buf.size) == 3
     np.testing.assert_array_equal(np.asarray(buf.data["step"]), [0, 1, 2, 0, 0])
     np.testing.assert_array_equal(np.asarray(buf.data["obs"][:3]), [[0, 1], [10, 11], [20, 21]])
@@ -45,11 +50,11 @@ def test_add_writes_rows_at_the_position_and_advances_it():
 
 def test_wrap_around_overwrites_the_oldest_rows_in_order():
     buf = buffer.init(example(), 5)
-    buf = buffer.add(buf, items(0, 3))  # rows 0..2 <- 0, 1, 2
-    buf = buffer.add(buf, items(3, 3))  # rows 3, 4, 0 <- 3, 4, 5
+    buf = add(buf, items(0, 3))  # rows 0..2 <- 0, 1, 2
+    buf = add(buf, items(3, 3))  # rows 3, 4, 0 <- 3, 4, 5
     np.testing.assert_array_equal(np.asarray(buf.data["step"]), [5, 1, 2, 3, 4])
     assert int(buf.position) == 1 and int(buf.size) == 5
-    buf = buffer.add(buf, items(6, 2))  # rows 1, 2 <- 6, 7: the two oldest (1, 2) go
+    buf = add(buf, items(6, 2))  # rows 1, 2 <- 6, 7: the two oldest (1, 2) go
     np.testing.assert_array_equal(np.asarray(buf.data["step"]), [5, 6, 7, 3, 4])
     np.testing.assert_array_equal(np.asarray(buf.data["obs"][:, 0]), [50, 60, 70, 30, 40])
     assert int(buf.position) == 3 and int(buf.size) == 5
@@ -59,7 +64,7 @@ def test_size_caps_at_capacity():
     buf = buffer.init(example(), 4)
     sizes = []
     for start in range(0, 30, 3):
-        buf = buffer.add(buf, items(start, 3))
+        buf = add(buf, items(start, 3))
         sizes.append(int(buf.size))
     assert sizes == [3, 4, 4, 4, 4, 4, 4, 4, 4, 4]
     assert int(buf.position) == 30 % 4
@@ -68,16 +73,16 @@ def test_size_caps_at_capacity():
 
 
 def test_add_of_exactly_capacity_rows_fills_the_buffer_and_returns_to_the_same_position():
-    buf = buffer.add(buffer.init(example(), 4), items(0, 1))
-    buf = buffer.add(buf, items(1, 4))
+    buf = add(buffer.init(example(), 4), items(0, 1))
+    buf = add(buf, items(1, 4))
     assert int(buf.position) == 1 and int(buf.size) == 4
     np.testing.assert_array_equal(np.asarray(buf.data["step"]), [4, 1, 2, 3])
 
 
 def test_sample_returns_only_filled_rows():
-    buf = buffer.init(example(), 100)
-    buf = buffer.add(buf, items(1, 7))  # 7 of 100 rows filled; the rest are zeros (step 0)
-    batch = buffer.sample(buf, jax.random.PRNGKey(0), 4000)
+    buf = buffer.init(example(), 16)
+    buf = add(buf, items(1, 7))  # 7 of 16 rows filled; the rest are zeros (step 0)
+    batch = sample(buf, jax.random.PRNGKey(0), 2000)
     steps = np.asarray(batch["step"])
     assert set(steps.tolist()) == set(range(1, 8))  # all filled rows seen, nothing else
     # rows are sampled whole: obs and done belong to the same transition as step
@@ -87,19 +92,19 @@ def test_sample_returns_only_filled_rows():
 
 
 def test_sample_is_roughly_uniform_over_filled_rows():
-    buf = buffer.add(buffer.init(example(), 16), items(0, 8))
-    steps = np.asarray(buffer.sample(buf, jax.random.PRNGKey(1), 8000)["step"])
+    buf = add(buffer.init(example(), 16), items(0, 8))
+    steps = np.asarray(sample(buf, jax.random.PRNGKey(1), 2000)["step"])
     counts = np.bincount(steps, minlength=8)
     assert counts.shape == (8,)
-    assert np.all(np.abs(counts - 1000) < 150)  # 1000 +- ~4.5 sigma
+    assert np.all(np.abs(counts - 250) < 75)  # 250 +- 5 sigma
 
 
 def test_sample_after_wrap_around_sees_every_row_and_no_overwritten_one():
-    buf = buffer.init(example(), 6)
-    buf = buffer.add(buf, items(0, 4))
-    buf = buffer.add(buf, items(4, 5))  # 0..2 overwritten by 6..8
-    steps = np.asarray(buffer.sample(buf, jax.random.PRNGKey(2), 2000)["step"])
-    assert set(steps.tolist()) == set(range(3, 9))
+    buf = buffer.init(example(), 5)
+    buf = add(buf, items(0, 4))
+    buf = add(buf, items(4, 4))  # rows 4, 0, 1, 2 <- 4..7: 0..2 overwritten
+    steps = np.asarray(sample(buf, jax.random.PRNGKey(2), 2000)["step"])
+    assert set(steps.tolist()) == set(range(3, 8))
 
 
 class JitTest(chex.TestCase):

@@ -350,7 +350,9 @@ def test_search_evaluates_at_most_k_plus_one_candidates(k):
 
 def test_search_stops_at_the_first_accepted_candidate():
     q, points = _counting(peak_at([1.0]))
-    mean, j = exploration_mean(q, jnp.zeros(1), jnp.ones(1), delta=DELTA, alpha=0.5, max_backtracks=10, line_search=True)
+    _, j = exploration_mean(
+        q, jnp.zeros(1), jnp.ones(1), delta=DELTA, alpha=0.5, max_backtracks=10, line_search=True
+    )
     jax.effects_barrier()
     assert int(j) == 2
     # value_and_grad at mu, candidates j = 0, 1, 2, then q_ub(mu_E) once more

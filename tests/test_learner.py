@@ -1,0 +1,273 @@
+"""SAC's learner as the OAC code has it: critic target, confidence bound, tanh-Gaussian, one update."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jtroac import learner as L
+from jtroac import networks
+from jtroac.config import HParams
+
+OBS, ACT, HIDDEN, B = 3, 2, (16, 16), 8
+
+
+@pytest.fixture(scope="module")
+def nets():
+    return L.make_networks(HIDDEN, ACT)
+
+
+# Jitted: eager op-by-op dispatch (flax init, apply) costs seconds on a 2-core CPU.
+init = jax.jit(L.init, static_argnums=(1, 3, 4))
+critic_target = jax.jit(L.critic_target, static_argnums=0)
+update = jax.jit(L.update, static_argnums=0)
+
+
+@jax.jit
+def _perturb(params, key):
+    leaves, treedef = jax.tree_util.tree_flatten(params)
+    keys = jax.random.split(key, len(leaves))
+    noisy = [x + 0.3 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)]
+    return jax.tree_util.tree_unflatten(treedef, noisy)
+
+
+@pytest.fixture(scope="module")
+def state(nets):
+    """A learner whose target critics differ from its critics (so the test sees which is used)."""
+    learner = init(jax.random.PRNGKey(0), nets, HParams().as_arrays(), OBS, ACT)
+    return learner.replace(target_critic_params=_perturb(learner.critic_params, jax.random.PRNGKey(1)))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _next_parts(nets, actor_params, critic_params, next_obs, key):
+    """The sampled next action (same key as the target uses), its log-prob, and Q of the given critics."""
+    mu, std = nets.actor.apply(actor_params, next_obs)
+    next_action, log_prob = networks.tanh_gaussian_sample(key, mu, std)
+    return log_prob, nets.critic.apply(critic_params, next_obs, next_action)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _batch(key, terminated):
+    k = jax.random.split(key, 5)
+    term = jax.random.bernoulli(k[4], 0.5, (B,)) if terminated is None else jnp.full((B,), terminated)
+    return L.Batch(
+        obs=jax.random.normal(k[0], (B, OBS)),
+        action=jax.random.uniform(k[1], (B, ACT), minval=-1.0, maxval=1.0),
+        reward=jax.random.normal(k[2], (B,)),
+        next_obs=jax.random.normal(k[3], (B, OBS)),
+        terminated=term,
+    )
+
+
+def make_batch(key, terminated=None):
+    return _batch(key, terminated)
+
+
+def hand_target(nets, learner, batch, key, beta_lb, gamma, reward_scale, temperature, params=None):
+    """The critic target recomputed from its parts, with the same key for the next action."""
+    params = learner.target_critic_params if params is None else params
+    log_prob, q = _next_parts(nets, learner.actor_params, params, batch.next_obs, key)
+    q = np.asarray(q, np.float64)  # [B, 2]
+    q1, q2 = q[:, 0], q[:, 1]
+    q_lb = (q1 + q2) / 2 + beta_lb * np.abs(q1 - q2) / 2
+    not_terminal = 1.0 - np.asarray(batch.terminated, np.float64)
+    reward = np.asarray(batch.reward, np.float64)
+    return reward_scale * reward + gamma * not_terminal * (q_lb - temperature * np.asarray(log_prob, np.float64)), q
+
+
+# --- confidence bound ------------------------------------------------------------------
+
+
+def test_confidence_bound_beta_minus_one_is_the_min():
+    q = jnp.array([[1.0, 3.0], [-2.0, -5.0], [0.5, 0.5]])
+    np.testing.assert_allclose(np.asarray(networks.confidence_bound(q, -1.0)), [1.0, -5.0, 0.5], rtol=1e-6)
+
+
+def test_confidence_bound_beta_one_is_the_max_and_zero_the_mean():
+    q = jnp.array([[1.0, 3.0], [-2.0, -5.0]])
+    np.testing.assert_allclose(np.asarray(networks.confidence_bound(q, 1.0)), [3.0, -2.0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(networks.confidence_bound(q, 0.0)), [2.0, -3.5], rtol=1e-6)
+
+
+def test_confidence_bound_is_mean_plus_beta_half_spread():
+    q = jnp.array([[1.0, 3.0], [-2.0, -5.0]])
+    # beta 4.66 (beta_UB): mean + 4.66 * |Q1 - Q2| / 2
+    np.testing.assert_allclose(
+        np.asarray(networks.confidence_bound(q, 4.66)), [2.0 + 4.66 * 1.0, -3.5 + 4.66 * 1.5], rtol=1e-6
+    )
+
+
+# --- critic target ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("beta_lb", [-1.0, 0.5])
+def test_critic_target_by_hand(nets, state, beta_lb):
+    hp = HParams(beta_lb=beta_lb, gamma=0.9, reward_scale=2.0).as_arrays()
+    batch = make_batch(jax.random.PRNGKey(2))
+    key = jax.random.PRNGKey(3)
+    target = critic_target(nets, state, batch, key, hp, jnp.float32(0.3))
+    expected, q = hand_target(nets, state, batch, key, beta_lb, 0.9, 2.0, 0.3)
+    assert np.all(np.abs(q[:, 0] - q[:, 1]) > 1e-3)  # the two target critics disagree: beta_lb matters
+    chex.assert_shape(target, (B,))
+    np.testing.assert_allclose(np.asarray(target), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_critic_target_beta_minus_one_uses_min_of_target_critics(nets, state):
+    hp = HParams(beta_lb=-1.0, gamma=0.99).as_arrays()
+    batch = make_batch(jax.random.PRNGKey(4), terminated=False)
+    key = jax.random.PRNGKey(5)
+    target = critic_target(nets, state, batch, key, hp, jnp.float32(1.0))
+    log_prob, q = _next_parts(nets, state.actor_params, state.target_critic_params, batch.next_obs, key)
+    expected = batch.reward + 0.99 * (jnp.minimum(q[:, 0], q[:, 1]) - log_prob)
+    chex.assert_trees_all_close(target, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_critic_target_uses_target_not_current_critics(nets, state):
+    hp = HParams(beta_lb=-1.0).as_arrays()
+    batch = make_batch(jax.random.PRNGKey(6), terminated=False)
+    key = jax.random.PRNGKey(7)
+    target = np.asarray(critic_target(nets, state, batch, key, hp, jnp.float32(0.5)))
+    with_current, _ = hand_target(nets, state, batch, key, -1.0, 0.99, 1.0, 0.5, params=state.critic_params)
+    assert np.max(np.abs(target - with_current)) > 1e-2
+
+
+def test_termination_masks_the_bootstrap(nets, state):
+    hp = HParams(gamma=0.99, reward_scale=3.0).as_arrays()
+    batch = make_batch(jax.random.PRNGKey(8), terminated=True)
+    target = critic_target(nets, state, batch, jax.random.PRNGKey(9), hp, jnp.float32(0.7))
+    np.testing.assert_array_equal(np.asarray(target), np.asarray(jnp.float32(3.0) * batch.reward))
+
+
+def test_termination_is_per_transition(nets, state):
+    hp = HParams().as_arrays()
+    batch = make_batch(jax.random.PRNGKey(10))
+    terminated = np.asarray(batch.terminated)
+    assert terminated.any() and (~terminated).any()
+    key = jax.random.PRNGKey(11)
+    target = np.asarray(critic_target(nets, state, batch, key, hp, jnp.float32(1.0)))
+    np.testing.assert_array_equal(target[terminated], np.asarray(batch.reward)[terminated])
+    expected, _ = hand_target(nets, state, batch, key, -1.0, 0.99, 1.0, 1.0)
+    np.testing.assert_allclose(target[~terminated], expected[~terminated], rtol=1e-5, atol=1e-5)
+    assert np.all(np.abs(target[~terminated] - np.asarray(batch.reward)[~terminated]) > 1e-3)
+
+
+# --- tanh-Gaussian ---------------------------------------------------------------------
+
+
+def _norm_cdf(z):
+    return 0.5 * (1.0 + math.erf(z / math.sqrt(2.0)))
+
+
+def test_tanh_gaussian_log_prob_matches_change_of_variables():
+    mu = jnp.array([[0.3, -1.0, 0.0], [1.5, 0.2, -0.4]])
+    std = jnp.array([[0.5, 1.2, 0.1], [0.8, 0.3, 2.0]])
+    action, log_prob = networks.tanh_gaussian_sample(jax.random.PRNGKey(12), mu, std)
+    chex.assert_shape(action, (2, 3))
+    chex.assert_shape(log_prob, (2,))
+    a = np.asarray(action, np.float64)
+    assert np.all(np.abs(a) < 1.0)
+    u = np.arctanh(a)  # the pre-tanh sample
+    m, s = np.asarray(mu, np.float64), np.asarray(std, np.float64)
+    gaussian = -0.5 * ((u - m) / s) ** 2 - np.log(s) - 0.5 * np.log(2 * np.pi)
+    expected = np.sum(gaussian - np.log(1.0 - np.tanh(u) ** 2), axis=-1)
+    np.testing.assert_allclose(np.asarray(log_prob), expected, rtol=1e-4, atol=1e-4)
+
+
+def test_tanh_gaussian_density_matches_finite_difference_of_the_cdf():
+    # 1-D: P(tanh U <= y) = Phi((atanh y - mu) / std); its derivative at the sample is exp(log_prob).
+    mu, std = 0.4, 0.7
+    action, log_prob = networks.tanh_gaussian_sample(jax.random.PRNGKey(13), jnp.array([mu]), jnp.array([std]))
+    y, h = float(action[0]), 1e-5
+    cdf = lambda y: _norm_cdf((math.atanh(y) - mu) / std)
+    density = (cdf(y + h) - cdf(y - h)) / (2 * h)
+    np.testing.assert_allclose(math.exp(float(log_prob)), density, rtol=1e-3)
+
+
+def test_tanh_gaussian_log_prob_is_finite_where_tanh_saturates():
+    # u ~ 10: 1 - tanh(u)**2 underflows to 0 in float32; the stable form gives 2 (log 2 - u - softplus(-2u)).
+    mu, std = jnp.array([10.0]), jnp.array([1e-3])
+    action, log_prob = networks.tanh_gaussian_sample(jax.random.PRNGKey(14), mu, std)
+    assert float(action[0]) == 1.0  # tanh saturates in float32
+    assert np.isfinite(float(log_prob))
+    # log N(u; 10, 1e-3) = -eps**2 / 2 - log(1e-3) - log(2 pi) / 2 and log|det| = 2 (log 2 - u - softplus(-2u)),
+    # with u = 10 + 1e-3 eps: for |eps| < 5 the log-prob lies within [upper - 12.5, upper].
+    upper = -math.log(1e-3) - 0.5 * math.log(2 * math.pi) - 2 * (math.log(2) - 10.005)
+    assert upper - 12.5 < float(log_prob) <= upper
+
+
+def test_tanh_gaussian_sample_is_reparameterised():
+    # d tanh(mu + std eps) / d mu = 1 - tanh(u)**2 > 0 through the sample.
+    grad = jax.jit(jax.grad(lambda m: networks.tanh_gaussian_sample(jax.random.PRNGKey(15), m, jnp.ones(2))[0].sum()))(
+        jnp.zeros(2)
+    )
+    assert np.all(np.asarray(grad) > 0.0)
+
+
+# --- one update ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def updated(nets):
+    hp = HParams(tau=0.1).as_arrays()
+    learner = init(jax.random.PRNGKey(16), nets, hp, OBS, ACT)
+    batch = make_batch(jax.random.PRNGKey(17))
+    new, losses = update(nets, learner, batch, jax.random.PRNGKey(18), hp)
+    return hp, learner, new, losses
+
+
+def test_update_gives_finite_params_and_losses(updated):
+    _, _, new, losses = updated
+    chex.assert_tree_all_finite(new)
+    chex.assert_tree_all_finite(losses)
+
+
+def test_update_changes_actor_critics_and_temperature(updated):
+    _, old, new, _ = updated
+    for name in ("actor_params", "critic_params"):
+        diffs = jax.tree_util.tree_map(lambda a, b: np.max(np.abs(np.asarray(a) - np.asarray(b))),
+                                       getattr(old, name), getattr(new, name))
+        assert all(d > 0 for d in jax.tree_util.tree_leaves(diffs)), name
+    assert float(new.log_temperature) != float(old.log_temperature)
+
+
+def test_update_moves_target_critics_by_exactly_tau(updated):
+    hp, old, new, _ = updated
+    tau = float(hp.tau)
+    assert tau == np.float32(0.1)
+    expected = jax.tree_util.tree_map(
+        lambda c, t: tau * np.asarray(c, np.float64) + (1.0 - tau) * np.asarray(t, np.float64),
+        new.critic_params, old.target_critic_params,
+    )
+    chex.assert_trees_all_close(new.target_critic_params, expected, rtol=1e-6, atol=1e-7)
+    # not a copy of the new critics
+    moved = jax.tree_util.tree_map(lambda c, t: np.max(np.abs(np.asarray(c) - np.asarray(t))),
+                                   new.critic_params, new.target_critic_params)
+    assert max(jax.tree_util.tree_leaves(moved)) > 0
+
+
+def test_update_reports_the_temperature_it_used(updated):
+    _, old, _, losses = updated
+    np.testing.assert_allclose(float(losses.temperature), float(jnp.exp(old.log_temperature)), rtol=1e-6)
+    assert float(losses.temperature) == 1.0  # initial temperature 1 (log 0), as the official code
+
+
+def test_temperature_rises_when_entropy_is_below_target(nets):
+    # Temperature loss -log_temp * (log_prob + target_entropy): a near-deterministic actor (small std)
+    # has log_prob >> |A|, so the gradient step increases log_temperature.
+    hp = HParams().as_arrays()
+    learner = init(jax.random.PRNGKey(19), nets, hp, OBS, ACT)
+
+    def log_std_bias_minus_5(path, x):  # the output layer's bias: [mu (ACT), log_std (ACT)]
+        is_out_bias = [getattr(k, "key", None) for k in path][-2:] == ["Dense_2", "bias"]
+        return x.at[ACT:].set(-5.0) if is_out_bias else x
+
+    learner = learner.replace(actor_params=jax.tree_util.tree_map_with_path(log_std_bias_minus_5, learner.actor_params))
+    new, losses = update(nets, learner, make_batch(jax.random.PRNGKey(20)), jax.random.PRNGKey(21), hp)
+    assert float(losses.entropy) < -ACT
+    assert float(new.log_temperature) > 0.0
