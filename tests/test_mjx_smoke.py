@@ -1,0 +1,61 @@
+"""Every MJX environment trains past warm-up with SAC, OAC and TROAC (three vmapped agents).
+
+MJX compiles slowly on a CPU (about a minute per environment), so each environment runs as
+one CLI process, all started together, with XLA's CPU backend optimisations lowered: that
+cuts compile time, and these runs are 40 steps long.
+"""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jtroac.envs import MJX_ENVS
+
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+STEPS, WARMUP = 40, 20
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Starts one training process per MJX environment; yields {env: (process, run dir)}."""
+    root = tmp_path_factory.mktemp("mjx")
+    env_vars = {**os.environ, "XLA_FLAGS": FAST_COMPILE, "PYTHONUNBUFFERED": "1"}
+    started = {}
+    for name in MJX_ENVS:
+        out = root / name
+        cmd = [
+            sys.executable, "-m", "jtroac.train", "--algo", "sac,oac,troac", "--env", name,
+            "--steps", str(STEPS), "--epoch-steps", str(STEPS), "--warmup", str(WARMUP),
+            "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "10", "--eval-episodes", "2",
+            "--out", str(out),
+        ]
+        log = open(root / f"{name}.log", "w")
+        started[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env_vars), out, log)
+    yield started
+    for process, _, log in started.values():
+        process.kill()
+        log.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", MJX_ENVS)
+def test_mjx_env_trains_past_warmup_with_each_algorithm(runs, name):
+    process, out, log = runs[name]
+    code = process.wait(timeout=900)
+    log.flush()
+    assert code == 0, (out.parent / f"{name}.log").read_text()[-3000:]
+    metrics = pd.read_csv(out / "metrics.csv")
+    assert list(metrics["algo"]) == ["sac", "oac", "troac"]
+    for column in ("eval_return", "train_return", "critic_loss", "actor_loss", "temperature", "entropy",
+                   "boundary_fraction", "discontinuity_cost", "ucb_gain"):
+        assert np.isfinite(metrics[column]).all(), column
+    assert (metrics["gradient_steps"] == STEPS - WARMUP + 1).all()
+    assert (metrics["not_improving"] == 0).all()
+    hist = np.load(out / "histograms.npz")
+    explored = STEPS - WARMUP
+    np.testing.assert_array_equal(hist["j_histogram"][0].sum(-1), explored)
+    np.testing.assert_array_equal(hist["action_histogram"][0].sum(-1), explored)
