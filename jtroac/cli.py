@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
+import os
+import sys
 from typing import Optional
 
 from jtroac.config import ALGOS, Config, HParams, preset
 from jtroac.envs import ENVS, PHYSICS, default_episode_length
+from jtroac.rundir import hparams_dict
 
 
 class UsageError(ValueError):
@@ -68,6 +72,12 @@ class Args:
     lr: str = "3e-4"
     """Learning rate of actor, critics and temperature."""
     reward_scale: str = "1.0"
+    resume: Optional[str] = None
+    """Continue the run in this directory from its latest checkpoint; options not given are the run's own."""
+    checkpoint_every: int = 5
+    """Save the whole training state every N epochs (and at the end); 0 saves nothing."""
+    checkpoint_buffer: bool = True
+    """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
 
 
 # CLI option -> HParams field, for the options that may be grids.
@@ -186,6 +196,7 @@ def config(args: Args) -> Config:
         buffer_size >= args.num_envs,
         f"--buffer-size must be at least --num-envs ({args.num_envs}), got {buffer_size}",
     )
+    _check(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     _check(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
     _check(all(w >= 1 for w in args.hidden) and args.hidden, f"--hidden must be positive widths, got {args.hidden}")
     episode_length = args.episode_length if args.episode_length is not None else default_episode_length(args.env)
@@ -207,7 +218,73 @@ def config(args: Args) -> Config:
     )
 
 
+def _resume_dir(argv) -> str | None:
+    for i, arg in enumerate(argv):
+        if arg == "--resume" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--resume="):
+            return arg.split("=", 1)[1]
+    return None
+
+
+def saved_run(run_dir: str) -> dict:
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise UsageError(f"--resume {run_dir}: not a run directory (no config.json)")
+    with open(path) as f:
+        return json.load(f)
+
+
 def parse(argv=None) -> Args:
+    """The options; with --resume DIR, options not given on the command line are DIR's own."""
     import tyro
 
-    return tyro.cli(Args, args=argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    resume = _resume_dir(argv)
+    default = None
+    if resume is not None:
+        run = saved_run(resume)
+        fields = {f.name for f in dataclasses.fields(Args)}
+        saved = {k: (tuple(v) if k == "hidden" else v) for k, v in run["args"].items() if k in fields}
+        # the buffer's default follows --steps: pin it, so that a longer run keeps its buffer
+        saved["buffer_size"] = run["config"]["buffer_size"]
+        default = Args(**saved)
+    return tyro.cli(Args, args=argv, default=default)
+
+
+# Fields a resumed run may change: a longer --steps continues the same run for more epochs.
+RESUMABLE_CHANGES = {"total_steps"}
+
+
+def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
+    """Stops with the differing fields when the run in run_dir was not made with this config."""
+    saved = saved_run(run_dir)
+    differences = []
+    for key, value in dataclasses.asdict(config).items():
+        old = saved["config"].get(key)
+        old = tuple(old) if isinstance(old, list) else old
+        if key not in RESUMABLE_CHANGES and old != value:
+            differences.append(f"{key} {old} -> {value}")
+    old_agents = {a["name"]: a["hparams"] for a in saved["agents"]}
+    new_agents = {a.name: hparams_dict(a.hparams) for a in agents}
+    if list(old_agents) != list(new_agents):
+        differences.append(f"agents {list(old_agents)} -> {list(new_agents)}")
+    else:
+        for name, hparams in new_agents.items():
+            for key, value in hparams.items():
+                if not math.isclose(old_agents[name][key], value, rel_tol=1e-6):
+                    differences.append(f"{name}.{key} {old_agents[name][key]} -> {value}")
+    if differences:
+        raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
+
+
+def initialize_distributed():
+    """Joins several hosts when the usual variables are set (a coordinator address and a process count)."""
+    import jax
+
+    if os.environ.get("JAX_COORDINATOR_ADDRESS") and os.environ.get("JAX_NUM_PROCESSES"):
+        jax.distributed.initialize(
+            coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
+            num_processes=int(os.environ["JAX_NUM_PROCESSES"]),
+            process_id=int(os.environ.get("JAX_PROCESS_ID", "0")),
+        )

@@ -22,14 +22,29 @@ def hparams_dict(hparams) -> dict:
     return {k: np.asarray(v).item() for k, v in dataclasses.asdict(hparams).items()}
 
 
+def load_config(run_dir: str):
+    """The run's static Config and its agents, as config.json recorded them."""
+    from jtroac.cli import Agent
+    from jtroac.config import Config, HParams
+
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    fields = dict(saved["config"])
+    fields["hidden"] = tuple(fields["hidden"])
+    agents = [Agent(a["name"], a["algo"], a["seed"], HParams(**a["hparams"])) for a in saved["agents"]]
+    return Config(**fields), agents
+
+
 class RunWriter:
-    def __init__(self, out: str, config, agents, extra: dict | None = None):
+    def __init__(self, out: str, config, agents, extra: dict | None = None, resume_epoch: int | None = None):
+        """A new run directory, or with resume_epoch the existing one cut back to that many epochs."""
         self.out = out
         self.agents = agents
-        os.makedirs(out, exist_ok=True)
+        self.metrics_path = os.path.join(out, "metrics.csv")
         self.histograms = {name: [] for name in HISTOGRAMS}
         self.boundary = []
         self.columns = None
+        os.makedirs(out, exist_ok=True)
         manifest = {
             "config": dataclasses.asdict(config),
             "agents": [
@@ -41,9 +56,30 @@ class RunWriter:
         }
         with open(os.path.join(out, "config.json"), "w") as f:
             json.dump(manifest, f, indent=2)
-        self.metrics_path = os.path.join(out, "metrics.csv")
-        if os.path.exists(self.metrics_path):
+        if resume_epoch is not None:
+            self._cut_back(resume_epoch)
+        elif os.path.exists(self.metrics_path):
             os.remove(self.metrics_path)
+
+    def _cut_back(self, epochs: int):
+        """Drops what epochs after the checkpoint wrote: the resumed run writes them again."""
+        rows = []
+        if os.path.exists(self.metrics_path):
+            with open(self.metrics_path, newline="") as f:
+                reader = csv.DictReader(f)
+                self.columns = reader.fieldnames
+                rows = [r for r in reader if int(r["epoch"]) < epochs]
+        if self.columns:
+            with open(self.metrics_path, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=self.columns)
+                writer.writeheader()
+                writer.writerows(rows)
+        path = os.path.join(self.out, "histograms.npz")
+        if os.path.exists(path):
+            saved = np.load(path)
+            for name in HISTOGRAMS:
+                self.histograms[name] = list(saved[name][:epochs])
+            self.boundary = list(saved["boundary_fraction_per_dim"][:epochs])
 
     def write_epoch(self, rows: list[dict], summaries: dict):
         """Appends one epoch's rows (see `epoch_rows`) and rewrites the histograms."""

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from jax.sharding import NamedSharding, PartitionSpec
 
 from jtroac import buffer as replay
 from jtroac import learner as learner_lib
@@ -182,6 +183,10 @@ class Diverged(RuntimeError):
     """An agent's losses or returns stopped being finite."""
 
 
+class ResumeError(RuntimeError):
+    """A run directory that cannot be resumed as asked."""
+
+
 # Figures that must stay finite; train_return is NaN by design when no episode ended.
 MUST_BE_FINITE = ("critic_loss", "actor_loss", "temperature", "eval_return")
 
@@ -197,24 +202,73 @@ def check_finite(agents, epoch: int, summaries: dict):
     for field in MUST_BE_FINITE:
         values = np.asarray(summaries[field])
         for i in np.flatnonzero(~np.isfinite(values)):
-            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}; stopping")
+            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}")
 
 
-def train(config: Config, agents, writer=None, log=print, env=None) -> list[dict]:
-    """Trains all agents in one compiled program, epoch by epoch; returns the metric rows."""
+def config_epochs(config: Config) -> int:
+    return config.total_steps // config.epoch_steps
+
+
+def train(
+    config: Config,
+    agents,
+    *,
+    run_dir: str | None = None,
+    log=print,
+    env=None,
+    checkpoint_every: int = 0,
+    checkpoint_buffer: bool = True,
+    resume: bool = False,
+    extra: dict | None = None,
+) -> list[dict]:
+    """Trains all agents in one compiled program, epoch by epoch; returns the metric rows.
+
+    With a run directory, writes it (see rundir.py) and saves the whole state every
+    `checkpoint_every` epochs and at the end; `resume` continues from its latest checkpoint.
+    """
+    from jtroac import checkpoint
+    from jtroac.rundir import RunWriter
+    from jtroac.sharding import agent_sharding, gather, put
+
     trainer = make_train(config, env)
     keys, hparams = stack_agents(agents)
-    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    sharding = agent_sharding(len(agents))
+    keys, hparams = put(keys, sharding), put(hparams, sharding)
+    states = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(keys, hparams)
+    mngr = checkpoint.manager(run_dir) if run_dir and (checkpoint_every or resume) else None
+    start_epoch = 0
+    if resume:
+        start_epoch = checkpoint.latest(mngr)
+        if start_epoch is None:
+            raise ResumeError(f"--resume {run_dir}: no complete checkpoint in {checkpoint.directory(run_dir)}")
+        if not checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]:
+            raise ResumeError(
+                f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
+                "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
+            )
+        states = checkpoint.restore_state(mngr, start_epoch, states)
+        log(f"resumed from the checkpoint after epoch {start_epoch}")
+    writer = RunWriter(run_dir, config, agents, extra, resume_epoch=start_epoch if resume else None) if run_dir else None
+
     start = time.perf_counter()
-    epoch_fn = jax.jit(trainer.run_epoch, donate_argnums=0).lower(states, hparams, jnp.int32(0)).compile()
+    # Pinned shardings: the epoch's outputs come back sharded as its inputs, so the compiled
+    # program takes them again (XLA would otherwise be free to choose other layouts).
+    replicated = NamedSharding(sharding.mesh, PartitionSpec())
+    epoch_fn = jax.jit(
+        trainer.run_epoch,
+        donate_argnums=0,
+        in_shardings=(sharding, sharding, replicated),
+        out_shardings=(sharding, sharding),
+    )
+    epoch_fn = epoch_fn.lower(states, hparams, jnp.int32(0)).compile()
     compile_s = time.perf_counter() - start
-    log(f"compiled {len(agents)} agent(s) in {compile_s:.1f} s")
+    log(f"compiled {len(agents)} agent(s) on {len(sharding.mesh.devices)} device(s) in {compile_s:.1f} s")
     rows = []
     num_epochs = config_epochs(config)
-    for epoch in range(num_epochs):
+    for epoch in range(start_epoch, num_epochs):
         start = time.perf_counter()
         states, summaries = epoch_fn(states, hparams, jnp.int32(epoch * config.steps_per_epoch))
-        summaries = jax.device_get(summaries)
+        summaries = gather(summaries)
         seconds = time.perf_counter() - start
         env_steps = (epoch + 1) * config.steps_per_epoch * config.num_envs
         timing = {
@@ -227,12 +281,16 @@ def train(config: Config, agents, writer=None, log=print, env=None) -> list[dict
             writer.write_epoch(new_rows, summaries)
         rows.extend(new_rows)
         log(progress_line(epoch, num_epochs, env_steps, agents, summaries, timing))
-        check_finite(agents, epoch, summaries)
+        try:
+            check_finite(agents, epoch, summaries)
+        except Diverged as error:
+            kept = checkpoint.latest(mngr) if mngr else None
+            where = f"the last good checkpoint (after epoch {kept}) is kept" if kept else "no checkpoint was saved"
+            raise Diverged(f"{error}; stopping: {where}") from None
+        done = epoch + 1
+        if mngr is not None and checkpoint_every and (done % checkpoint_every == 0 or done == num_epochs):
+            checkpoint.save(mngr, done, states, checkpoint_buffer)
     return rows
-
-
-def config_epochs(config: Config) -> int:
-    return config.total_steps // config.epoch_steps
 
 
 def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> str:
@@ -249,21 +307,35 @@ def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> st
 
 def main(argv=None) -> int:
     from jtroac import cli
-    from jtroac.rundir import RunWriter
+    from jtroac.sharding import ShardingError, agent_sharding
 
-    args = cli.parse(argv)
     try:
+        args = cli.parse(argv)
         config = cli.config(args)
         agents = cli.agents(args)
-    except cli.UsageError as error:
+        if args.resume:
+            cli.check_resumable(args.resume, config, agents)
+        cli.initialize_distributed()
+        agent_sharding(len(agents))
+    except (cli.UsageError, ShardingError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    out = args.out or os.path.join("runs", f"{args.env}-{args.algo.replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}")
-    writer = RunWriter(out, config, agents, extra={"args": dataclasses.asdict(args)})
+    out = args.resume or args.out or os.path.join(
+        "runs", f"{args.env}-{args.algo.replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}"
+    )
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
     try:
-        train(config, agents, writer, log=lambda line: print(line, flush=True))
-    except Diverged as error:
+        train(
+            config,
+            agents,
+            run_dir=out,
+            log=lambda line: print(line, flush=True),
+            checkpoint_every=args.checkpoint_every,
+            checkpoint_buffer=args.checkpoint_buffer,
+            resume=bool(args.resume),
+            extra={"args": dataclasses.asdict(args)},
+        )
+    except (Diverged, ResumeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     return 0

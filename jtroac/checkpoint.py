@@ -1,0 +1,70 @@
+"""Orbax checkpoints of the whole training state, and of the policy alone.
+
+Brax's SAC checkpoints keep only the policy and normaliser (brax issue 655), so a resumed
+run has lost its critics, optimisers and buffer. Here a checkpoint holds every agent's whole
+state (networks, targets, optimiser states, temperature, replay buffer, environments, RNG,
+metric accumulators) plus the epoch counter, and separately the actors' parameters, which is
+all `jtroac.evaluate` needs. Orbax writes each step into a temporary directory and renames
+it when complete, so a process killed mid-write never replaces the last good checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import orbax.checkpoint as ocp
+
+CHECKPOINTS = "checkpoints"
+
+
+def directory(run_dir: str) -> str:
+    return os.path.abspath(os.path.join(run_dir, CHECKPOINTS))
+
+
+def manager(run_dir: str, read_only: bool = False) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=2,  # the latest, and the one before it in case the latest is unreadable
+        enable_async_checkpointing=False,  # the next epoch donates the state's buffers
+        read_only=read_only,
+        create=not read_only,
+    )
+    return ocp.CheckpointManager(directory(run_dir), options=options, item_names=("state", "policy", "meta"))
+
+
+def save(mngr: ocp.CheckpointManager, epochs_done: int, states, with_buffer: bool):
+    """Saves after `epochs_done` epochs. Without the buffer, the state item keeps everything else."""
+    state = states if with_buffer else states.replace(buffer=None)
+    mngr.save(
+        epochs_done,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardSave(state),
+            policy=ocp.args.StandardSave(states.learner.actor_params),
+            meta=ocp.args.JsonSave({"epochs_done": epochs_done, "with_buffer": with_buffer}),
+        ),
+    )
+    mngr.wait_until_finished()
+
+
+def latest(mngr: ocp.CheckpointManager) -> int | None:
+    return mngr.latest_step()
+
+
+def restore_meta(mngr: ocp.CheckpointManager, step: int) -> dict:
+    return mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+
+
+def _abstract(tree):
+    return jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, tree)
+
+
+def restore_state(mngr: ocp.CheckpointManager, step: int, like):
+    """The whole state, shaped and sharded like `like` (a state or its jax.eval_shape)."""
+    restored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(like))))
+    return restored["state"]
+
+
+def restore_policy(mngr: ocp.CheckpointManager, step: int, like=None):
+    """The actors' parameters [agents, ...]; `like` gives their shapes (or None to read as saved)."""
+    target = ocp.args.StandardRestore(_abstract(like) if like is not None else None)
+    return mngr.restore(step, args=ocp.args.Composite(policy=target))["policy"]

@@ -1,0 +1,72 @@
+"""Roll out a saved policy on its own: python -m jtroac.evaluate RUN_DIR.
+
+Loads only the actors' parameters from the run's latest checkpoint (policy-only checkpoints,
+--no-checkpoint-buffer, are enough) and prints each agent's deterministic returns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from typing import Optional
+
+import jax
+import numpy as np
+import tyro
+
+
+@dataclasses.dataclass
+class Args:
+    """Evaluate every agent of a run directory with the deterministic policy tanh(mu)."""
+
+    run_dir: tyro.conf.Positional[str]
+    """A run directory written by python -m jtroac.train."""
+    episodes: Optional[int] = None
+    """Episodes per agent, run as one batch (default: the run's --eval-episodes)."""
+    seed: int = 12345
+    """Seed of the evaluation episodes' start states."""
+
+
+def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345):
+    """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies."""
+    from jtroac import checkpoint
+    from jtroac.rundir import load_config
+    from jtroac.train import make_train
+
+    config, agents = load_config(run_dir)
+    if episodes is not None:
+        config = dataclasses.replace(config, eval_episodes=episodes)
+    mngr = checkpoint.manager(run_dir, read_only=True)
+    step = checkpoint.latest(mngr)
+    if step is None:
+        raise FileNotFoundError(f"{run_dir}: no checkpoint in {checkpoint.directory(run_dir)}")
+    trainer = make_train(config)
+    like = jax.eval_shape(
+        jax.vmap(lambda k: trainer.nets.actor.init(k, np.zeros(trainer.env.observation_size, np.float32))),
+        jax.random.split(jax.random.PRNGKey(0), len(agents)),
+    )
+    policy = checkpoint.restore_policy(mngr, step, like)
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
+    returns = np.asarray(jax.jit(jax.vmap(trainer.evaluate))(policy, keys))
+    return {a.name: returns[i] for i, a in enumerate(agents)}, step
+
+
+def main(argv=None) -> int:
+    args = tyro.cli(Args, args=argv)
+    if not os.path.exists(os.path.join(args.run_dir, "config.json")):
+        print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
+        return 2
+    try:
+        returns, step = evaluate(args.run_dir, args.episodes, args.seed)
+    except FileNotFoundError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(f"policies after epoch {step} of {args.run_dir}")
+    for name, values in returns.items():
+        print(f"{name}: return {values.mean():.1f} +- {values.std():.1f} over {len(values)} episodes")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,132 @@
+"""Checkpoints: exact resume after SIGKILL, config mismatch, policy-only checkpoints, NaN stop."""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from jtroac import checkpoint
+from jtroac.cli import Agent
+from jtroac.config import Config, preset
+from jtroac.envs import Pendulum
+from jtroac.evaluate import evaluate
+from jtroac.train import Diverged, main, train
+
+RUN = [
+    "--algo", "sac,troac", "--env", "pendulum", "--steps", "8000", "--epoch-steps", "2000", "--warmup", "500",
+    "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "50", "--eval-episodes", "2",
+    "--checkpoint-every", "1",
+]
+TIMING = ["epoch_seconds", "compile_seconds", "env_steps_per_s"]
+
+
+def cli(*args, **kwargs):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "jtroac.train", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs)
+
+
+def learning_metrics(run_dir):
+    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=TIMING)
+
+
+@pytest.mark.slow
+def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    reference = cli(*RUN, "--out", str(whole))
+    victim = cli(*RUN, "--out", str(killed))
+    second = killed / "checkpoints" / "2"
+    deadline = time.time() + 300
+    while not second.exists() and victim.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert second.exists(), victim.communicate()[0]
+    time.sleep(0.5)  # into epoch 3 (an epoch takes a few seconds here)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    assert reference.wait(timeout=300) == 0, reference.communicate()[0]
+
+    resumed = cli("--resume", str(killed))
+    output = resumed.communicate(timeout=300)[0]
+    assert resumed.returncode == 0, output
+    assert "resumed from the checkpoint after epoch" in output
+    expected, got = learning_metrics(whole), learning_metrics(killed)
+    assert len(got) == 4 * 2
+    pd.testing.assert_frame_equal(expected, got)
+    a, b = np.load(whole / "histograms.npz"), np.load(killed / "histograms.npz")
+    np.testing.assert_array_equal(a["action_histogram"], b["action_histogram"])
+    np.testing.assert_array_equal(a["j_histogram"], b["j_histogram"])
+
+
+SMALL = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "200", "--warmup", "100", "--hidden", "8", "8",
+         "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2", "--checkpoint-every", "1"]
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("small") / "run"
+    assert main(["--algo", "sac,troac", *SMALL, "--out", str(out)]) == 0
+    return out
+
+
+def test_resume_with_a_different_config_names_the_fields_and_stops(small_run, capsys):
+    assert main(["--resume", str(small_run), "--batch-size", "4", "--alpha", "0.3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "the config differs" in err and "batch_size 8 -> 4" in err and "troac-seed0.alpha 0.5 -> 0.3" in err
+
+
+def test_resume_may_extend_the_step_budget(small_run, capsys):
+    assert main(["--resume", str(small_run), "--steps", "600"]) == 0
+    metrics = pd.read_csv(small_run / "metrics.csv")
+    assert sorted(set(metrics["epoch"])) == [0, 1, 2]
+    assert checkpoint.latest(checkpoint.manager(str(small_run))) == 3
+
+
+def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
+    from jtroac.evaluate import main as evaluate_main
+
+    assert evaluate_main([str(small_run), "--episodes", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "sac-seed0: return" in out and "troac-seed0: return" in out and "over 3 episodes" in out
+
+
+def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):
+    out, full = tmp_path / "light", tmp_path / "full"
+    # a full buffer of 2 agents x 2000 rows x 9 floats (incompressible observations): 144 kB
+    filled = ["--steps", "2000", "--epoch-steps", "2000", "--buffer-size", "2000"]
+    assert main(["--algo", "sac,troac", *SMALL, *filled, "--no-checkpoint-buffer", "--out", str(out)]) == 0
+    assert main(["--algo", "sac,troac", *SMALL, *filled, "--out", str(full)]) == 0
+    size = lambda d: sum(f.stat().st_size for f in (d / "checkpoints").rglob("*") if f.is_file())
+    assert size(full) - size(out) > 100_000
+    returns, _ = evaluate(str(out))
+    assert set(returns) == {"sac-seed0", "troac-seed0"} and all(np.isfinite(r).all() for r in returns.values())
+    capsys.readouterr()
+    assert main(["--resume", str(out)]) == 1
+    assert "--no-checkpoint-buffer" in capsys.readouterr().err
+
+
+class NanPendulum(Pendulum):
+    def step(self, state, action):
+        state = super().step(state, action)
+        return state.replace(reward=state.reward * np.nan)
+
+
+def test_a_run_that_goes_nan_stops_naming_agent_and_epoch_and_keeps_the_last_good_checkpoint(tmp_path):
+    config = Config(env="pendulum", total_steps=200, hidden=(8, 8), batch_size=8, buffer_size=400, warmup=50,
+                    episode_length=20, epoch_steps=100, eval_episodes=2)
+    agents = [Agent("sac-seed0", "sac", 0, preset("sac")), Agent("troac-seed0", "troac", 0, preset("troac"))]
+    run_dir = str(tmp_path / "nan")
+    train(config, agents, run_dir=run_dir, checkpoint_every=1, log=lambda line: None)
+    saved = checkpoint.manager(run_dir)
+    assert checkpoint.latest(saved) == 2
+    longer = dataclasses.replace(config, total_steps=400)
+    with pytest.raises(Diverged, match=r"agent sac-seed0 produced a non-finite .* in epoch 2.*after epoch 2\) is kept"):
+        train(longer, agents, run_dir=run_dir, checkpoint_every=1, resume=True, env=NanPendulum(),
+              log=lambda line: None)
+    assert checkpoint.latest(checkpoint.manager(run_dir)) == 2

@@ -1,0 +1,38 @@
+"""The agent axis sharded over 4 fake CPU devices gives the same agents as one device."""
+
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+RUN = ["-m", "jtroac.train", "--algo", "sac,troac", "--seeds", "2", "--env", "pendulum", "--steps", "400",
+       "--epoch-steps", "200", "--warmup", "100", "--hidden", "16", "16", "--batch-size", "16",
+       "--episode-length", "40", "--eval-episodes", "2", "--checkpoint-every", "0"]
+
+
+def start(devices: int, *extra):
+    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
+    return subprocess.Popen([sys.executable, *RUN, *extra], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.slow
+def test_four_devices_train_the_same_agents_as_one(tmp_path):
+    four, one = start(4, "--out", str(tmp_path / "four")), start(1, "--out", str(tmp_path / "one"))
+    out_four, out_one = four.communicate(timeout=600)[0], one.communicate(timeout=600)[0]
+    assert four.returncode == 0, out_four
+    assert one.returncode == 0, out_one
+    assert "on 4 device(s)" in out_four and "on 1 device(s)" in out_one
+    timing = ["epoch_seconds", "compile_seconds", "env_steps_per_s"]
+    a = pd.read_csv(tmp_path / "four" / "metrics.csv").drop(columns=timing)
+    b = pd.read_csv(tmp_path / "one" / "metrics.csv").drop(columns=timing)
+    pd.testing.assert_frame_equal(a, b, rtol=1e-4, atol=1e-4)
+
+
+def test_agents_that_do_not_divide_the_devices_are_rejected(tmp_path):
+    run = start(4, "--seeds", "3", "--algo", "troac", "--out", str(tmp_path / "r"))
+    output = run.communicate(timeout=300)[0]
+    assert run.returncode == 2
+    assert "error: 3 agents do not divide over 4 devices" in output
