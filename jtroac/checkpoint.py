@@ -32,13 +32,20 @@ def manager(run_dir: str, read_only: bool = False) -> ocp.CheckpointManager:
     return ocp.CheckpointManager(directory(run_dir), options=options, item_names=("state", "policy", "meta"))
 
 
+def _non_empty(tree) -> dict:
+    """The leaves that hold data, by position: orbax cannot save zero-size arrays, and MJX
+    states have some (e.g. `act` of an env without actuator activations)."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    return {str(i): leaf for i, leaf in enumerate(leaves) if leaf.size > 0}
+
+
 def save(mngr: ocp.CheckpointManager, epochs_done: int, states, with_buffer: bool):
     """Saves after `epochs_done` epochs. Without the buffer, the state item keeps everything else."""
     state = states if with_buffer else states.replace(buffer=None)
     mngr.save(
         epochs_done,
         args=ocp.args.Composite(
-            state=ocp.args.StandardSave(state),
+            state=ocp.args.StandardSave(_non_empty(state)),
             policy=ocp.args.StandardSave(states.learner.actor_params),
             meta=ocp.args.JsonSave({"epochs_done": epochs_done, "with_buffer": with_buffer}),
         ),
@@ -59,9 +66,11 @@ def _abstract(tree):
 
 
 def restore_state(mngr: ocp.CheckpointManager, step: int, like):
-    """The whole state, shaped and sharded like `like` (a state or its jax.eval_shape)."""
-    restored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(like))))
-    return restored["state"]
+    """The whole state, shaped and sharded like `like` (a state from init: its empty leaves are kept)."""
+    target = ocp.args.StandardRestore(_abstract(_non_empty(like)))
+    saved = mngr.restore(step, args=ocp.args.Composite(state=target))["state"]
+    leaves, treedef = jax.tree_util.tree_flatten(like)
+    return jax.tree_util.tree_unflatten(treedef, [saved.get(str(i), leaf) for i, leaf in enumerate(leaves)])
 
 
 def restore_policy(mngr: ocp.CheckpointManager, step: int, like=None):
