@@ -78,6 +78,8 @@ class Args:
     """Save the whole training state every N epochs (and at the end); 0 saves nothing."""
     checkpoint_buffer: bool = True
     """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
+    time_limit: Optional[float] = None
+    """Stop after the first epoch that ends past this many seconds, with a checkpoint (continue with --resume)."""
 
 
 # CLI option -> HParams field, for the options that may be grids.
@@ -196,6 +198,7 @@ def config(args: Args) -> Config:
         buffer_size >= args.num_envs,
         f"--buffer-size must be at least --num-envs ({args.num_envs}), got {buffer_size}",
     )
+    _check(args.time_limit is None or args.time_limit > 0, f"--time-limit must be > 0 seconds, got {args.time_limit}")
     _check(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     _check(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
     _check(all(w >= 1 for w in args.hidden) and args.hidden, f"--hidden must be positive widths, got {args.hidden}")

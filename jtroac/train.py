@@ -220,12 +220,15 @@ def train(
     checkpoint_buffer: bool = True,
     resume: bool = False,
     extra: dict | None = None,
+    time_limit_s: float | None = None,
 ) -> list[dict]:
     """Trains all agents in one compiled program, epoch by epoch; returns the metric rows.
 
     With a run directory, writes it (see rundir.py) and saves the whole state every
     `checkpoint_every` epochs and at the end; `resume` continues from its latest checkpoint.
+    With `time_limit_s`, stops after the first epoch that ends past it, with a checkpoint.
     """
+    started = time.perf_counter()
     from jtroac import checkpoint
     from jtroac.rundir import RunWriter
     from jtroac.sharding import agent_sharding, gather, put
@@ -288,8 +291,12 @@ def train(
             where = f"the last good checkpoint (after epoch {kept}) is kept" if kept else "no checkpoint was saved"
             raise Diverged(f"{error}; stopping: {where}") from None
         done = epoch + 1
-        if mngr is not None and checkpoint_every and (done % checkpoint_every == 0 or done == num_epochs):
+        out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
+        if mngr is not None and checkpoint_every and (done % checkpoint_every == 0 or done == num_epochs or out_of_time):
             checkpoint.save(mngr, done, states, checkpoint_buffer)
+        if out_of_time:
+            log(f"stopping after epoch {done} at the time limit; continue with --resume {run_dir}")
+            break
     return rows
 
 
@@ -334,6 +341,7 @@ def main(argv=None) -> int:
             checkpoint_buffer=args.checkpoint_buffer,
             resume=bool(args.resume),
             extra={"args": dataclasses.asdict(args)},
+            time_limit_s=args.time_limit,
         )
     except (Diverged, ResumeError) as error:
         print(f"error: {error}", file=sys.stderr)

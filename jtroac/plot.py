@@ -1,0 +1,196 @@
+"""Figures from run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...] [--out DIR].
+
+- returns.png: evaluation return per environment, mean and a two-sigma band over seeds for
+  each algorithm (the paper's Figure 3);
+- actions-ENV.png: density of the exploration actions, one panel per action dimension,
+  algorithms overlaid, pooled over seeds and training (Figures 1, 4, 6, 7);
+- discontinuity-ENV.png: mean discontinuity cost per epoch (Figure 5);
+- line-search-ENV.png: how often TROAC accepts each j, and its fallback rate over training.
+Agents are grouped by their name without the seed, so grid points plot as their own curves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import sys
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import tyro  # noqa: E402
+
+COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
+
+
+@dataclasses.dataclass
+class Run:
+    env: str
+    metrics: pd.DataFrame
+    histograms: dict
+    k_max: int
+
+
+def load_run(run_dir: str) -> Run:
+    with open(os.path.join(run_dir, "config.json")) as f:
+        manifest = json.load(f)
+    metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))
+    metrics["group"] = metrics["agent"].map(group_of)
+    with np.load(os.path.join(run_dir, "histograms.npz")) as h:
+        histograms = {k: h[k] for k in h.files}
+    return Run(manifest["config"]["env"], metrics, histograms, manifest["config"]["k_max"])
+
+
+def group_of(agent: str) -> str:
+    """The agent's name without its seed: 'troac-alpha0.3-seed2' -> 'troac-alpha0.3'."""
+    return re.sub(r"-seed\d+$", "", agent)
+
+
+def colour(group: str):
+    return COLOURS.get(group.split("-")[0])
+
+
+def by_env(runs: list[Run]) -> dict[str, list[Run]]:
+    grouped = defaultdict(list)
+    for run in runs:
+        grouped[run.env].append(run)
+    return dict(grouped)
+
+
+def curves(runs: list[Run], column: str) -> dict[str, pd.DataFrame]:
+    """{group: table of env_steps x seed} for one metric, over all runs of an environment."""
+    frame = pd.concat([r.metrics for r in runs])
+    return {g: d.pivot_table(index="env_steps", columns="agent", values=column) for g, d in frame.groupby("group")}
+
+
+def band_plot(ax, runs, column, ylabel):
+    for group, table in curves(runs, column).items():
+        mean, std = table.mean(axis=1), table.std(axis=1).fillna(0.0)
+        ax.plot(table.index, mean, label=group, color=colour(group))
+        ax.fill_between(table.index, mean - 2 * std, mean + 2 * std, alpha=0.2, color=colour(group))
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.legend()
+
+
+def plot_returns(envs: dict[str, list[Run]], out: str) -> str:
+    fig, axes = plt.subplots(1, len(envs), figsize=(5 * len(envs), 3.8), squeeze=False)
+    for ax, (env, runs) in zip(axes[0], envs.items()):
+        band_plot(ax, runs, "eval_return", "evaluation return")
+        ax.set_title(f"{env}: mean and 2 sigma over seeds")
+    return save(fig, out, "returns.png")
+
+
+def action_density(runs: list[Run]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Bin edges and {group: density [dims, 41]} of exploration actions pooled over seeds and epochs."""
+    counts = defaultdict(lambda: 0)
+    for run in runs:
+        totals = run.histograms["action_histogram"].sum(0)  # [agents, dims, bins]
+        for agent, total in zip(run.histograms["agents"], totals):
+            counts[group_of(str(agent))] = counts[group_of(str(agent))] + total
+    edges = runs[0].histograms["bin_edges"]
+    width = np.diff(edges)
+    return edges, {g: c / np.maximum(c.sum(-1, keepdims=True), 1) / width for g, c in counts.items()}
+
+
+def plot_actions(env: str, runs: list[Run], out: str) -> str:
+    edges, density = action_density(runs)
+    dims = next(iter(density.values())).shape[0]
+    cols = min(dims, 4)
+    rows = -(-dims // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.5 * cols, 2.8 * rows), squeeze=False)
+    centres = (edges[:-1] + edges[1:]) / 2
+    for d, ax in enumerate(axes.flat):
+        if d >= dims:
+            ax.axis("off")
+            continue
+        for group, dens in density.items():
+            ax.step(centres, dens[d], where="mid", label=group, color=colour(group))
+        ax.set_title(f"action dimension {d}")
+        ax.set_xlim(-1, 1)
+    axes.flat[0].legend()
+    fig.suptitle(f"{env}: density of exploration actions")
+    return save(fig, out, f"actions-{env}.png")
+
+
+def plot_discontinuity(env: str, runs: list[Run], out: str) -> str:
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    band_plot(ax, runs, "discontinuity_cost", "mean ||a_t+1 - a_t||")
+    ax.set_title(f"{env}: discontinuity cost per epoch")
+    return save(fig, out, f"discontinuity-{env}.png")
+
+
+def plot_line_search(env: str, runs: list[Run], out: str) -> str | None:
+    troac = [r for r in runs if (r.metrics["algo"] == "troac").any()]
+    if not troac:
+        return None
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8))
+    j_counts = defaultdict(lambda: 0)
+    for run in troac:
+        totals = run.histograms["j_histogram"].sum(0)  # [agents, k_max + 2]
+        for agent, algo, total in zip(run.histograms["agents"], run.histograms["algos"], totals):
+            if algo == "troac":
+                j_counts[group_of(str(agent))] = j_counts[group_of(str(agent))] + total
+    for group, total in j_counts.items():
+        left.bar(np.arange(len(total)), total / max(total.sum(), 1), alpha=0.6, label=group)
+    left.set_xlabel("accepted backtracking index j (last bins: fallbacks)")
+    left.set_ylabel("fraction of exploration steps")
+    left.legend()
+    frame = pd.concat([r.metrics[r.metrics["algo"] == "troac"] for r in troac])
+    for group, d in frame.groupby("group"):
+        table = d.pivot_table(index="env_steps", columns="agent", values="fallback_fraction")
+        right.plot(table.index, table.mean(axis=1), label=group)
+    right.set_xlabel("environment steps")
+    right.set_ylabel("fallback fraction")
+    right.legend()
+    fig.suptitle(f"{env}: TROAC line search")
+    return save(fig, out, f"line-search-{env}.png")
+
+
+def save(fig, out: str, name: str) -> str:
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_all(run_dirs: list[str], out: str) -> list[str]:
+    envs = by_env([load_run(d) for d in run_dirs])
+    paths = [plot_returns(envs, out)]
+    for env, runs in envs.items():
+        paths += [plot_actions(env, runs, out), plot_discontinuity(env, runs, out)]
+        paths.append(plot_line_search(env, runs, out))
+    return [p for p in paths if p]
+
+
+@dataclasses.dataclass
+class Args:
+    """Write the paper's figures (PNG) from jtroac run directories."""
+
+    run_dirs: tyro.conf.Positional[tuple[str, ...]]
+    """Run directories written by python -m jtroac.train."""
+    out: str = "figures"
+    """Folder for the PNGs."""
+
+
+def main(argv=None) -> int:
+    args = tyro.cli(Args, args=argv)
+    for d in args.run_dirs:
+        if not os.path.exists(os.path.join(d, "metrics.csv")):
+            print(f"error: {d} is not a run directory with metrics (no metrics.csv)", file=sys.stderr)
+            return 2
+    for path in plot_all(list(args.run_dirs), args.out):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,65 @@
+"""Figures from run directories, and the reproduction script's resumable flow and table."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from jtroac.plot import action_density, group_of, load_run, main as plot_main
+from jtroac.train import main as train_main
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+import reproduce  # noqa: E402
+
+TINY = ["--warmup", "100", "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2"]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plot") / "run"
+    args = ["--algo", "sac,oac,troac", "--seeds", "2", "--env", "pendulum", "--steps", "400", "--epoch-steps", "200",
+            "--checkpoint-every", "0", "--out", str(out), *TINY]
+    assert train_main(args) == 0
+    return out
+
+
+def test_group_drops_only_the_seed():
+    assert group_of("troac-alpha0.3-seed12") == "troac-alpha0.3"
+    assert group_of("sac-seed0") == "sac"
+
+
+def test_action_density_integrates_to_one_per_dimension(run_dir):
+    edges, density = action_density([load_run(str(run_dir))])
+    assert set(density) == {"sac", "oac", "troac"}
+    for dens in density.values():
+        np.testing.assert_allclose((dens * np.diff(edges)).sum(-1), 1.0, rtol=1e-6)
+
+
+def test_plot_writes_every_figure(run_dir, tmp_path, capsys):
+    out = tmp_path / "figs"
+    assert plot_main([str(run_dir), "--out", str(out)]) == 0
+    names = {"returns.png", "actions-pendulum.png", "discontinuity-pendulum.png", "line-search-pendulum.png"}
+    assert set(os.listdir(out)) == names
+    for name in names:
+        with open(out / name, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_rejects_a_directory_without_metrics(tmp_path, capsys):
+    assert plot_main([str(tmp_path), "--out", str(tmp_path / "f")]) == 2
+    assert "is not a run directory" in capsys.readouterr().err
+
+
+def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
+    common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "2", "--num-envs", "1",
+              "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "docs" / "results.md"), *TINY]
+    assert reproduce.main(common + ["--time-limit", "0.001"]) == 3  # stops after its first epoch
+    assert reproduce.epochs_done(str(tmp_path / "runs" / "pendulum")) == 1
+    assert reproduce.main(common) == 0
+    assert reproduce.epochs_done(str(tmp_path / "runs" / "pendulum")) == 3
+    results = (tmp_path / "docs" / "results.md").read_text()
+    for algo in ("| sac |", "| oac |", "| troac |"):
+        assert algo in results
+    assert os.path.exists(tmp_path / "docs" / "figures" / "actions-pendulum.png")
+    assert reproduce.main(common) == 0  # a finished environment is skipped, the table rewritten
