@@ -117,6 +117,7 @@ def main():
     parser.add_argument("--parts", default="ceiling,brax,jtroac")
     parser.add_argument("--env", default="hopper")
     parser.add_argument("--epoch-steps", type=int, default=12800, help="env steps per agent per timed epoch")
+    parser.add_argument("--algos", default="sac,troac", help="jtroac algorithms to time, one run each")
     parser.add_argument("--out", default="bench-out")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -138,11 +139,11 @@ def main():
     if "brax" in parts:
         record(brax_sac(args.env, args.epoch_steps, BRAX_HOPPER, "hopper settings (128 envs, batch 512, 64 updates)"))
     if "jtroac" in parts:
-        for algo in ("sac", "troac"):
+        for algo in args.algos.split(","):
             record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps, label="brax hopper settings", **brax_like))
     if "fast" in parts:
         record(ceiling(args.env, 128, "fast"))
-        for algo in ("sac", "troac"):
+        for algo in args.algos.split(","):
             record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps, label="brax settings, physics fast",
                               physics="fast", **brax_like))
     print(markdown(results))
