@@ -89,7 +89,8 @@ def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float,
             "--batch-size", str(batch), "--epoch-steps", str(epoch_steps), "--steps", str(3 * epoch_steps),
             "--warmup", str(warmup), "--physics", physics, "--checkpoint-every", "0"]
     for name, value in hp.items():
-        argv += ["--" + name.replace("_", "-"), str(value)]
+        flag = "--" + name.replace("_", "-")
+        argv += [flag] if value is True else [flag, str(value)]
     args = cli.parse(argv)
     config, agents = cli.config(args), cli.agents(args)
     rows = train(config, agents, log=lambda line: print("  ", line, flush=True))
@@ -123,7 +124,8 @@ def main():
     os.makedirs(args.out, exist_ok=True)
     parts, results = args.parts.split(","), []
     device = str(jax.devices()[0].device_kind)
-    brax_like = dict(num_envs=128, utd=0.5, batch=512, warmup=8192, gamma=0.997, lr=6e-4, reward_scale=30.0)
+    brax_like = dict(num_envs=128, utd=0.5, batch=512, warmup=8192, gamma=0.997, lr=6e-4, reward_scale=30.0,
+                     normalize_observations=True)
 
     def record(result):
         result["device"] = device

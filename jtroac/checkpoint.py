@@ -46,11 +46,16 @@ def save(mngr: ocp.CheckpointManager, epochs_done: int, states, with_buffer: boo
         epochs_done,
         args=ocp.args.Composite(
             state=ocp.args.StandardSave(_non_empty(state)),
-            policy=ocp.args.StandardSave(states.learner.actor_params),
+            policy=ocp.args.StandardSave(policy_of(states)),
             meta=ocp.args.JsonSave({"epochs_done": epochs_done, "with_buffer": with_buffer}),
         ),
     )
     mngr.wait_until_finished()
+
+
+def policy_of(states) -> dict:
+    """What a rollout needs: the actors and the observation statistics they were trained with."""
+    return {"actor": states.learner.actor_params, "obs_stats": states.obs_stats}
 
 
 def latest(mngr: ocp.CheckpointManager) -> int | None:
@@ -74,6 +79,6 @@ def restore_state(mngr: ocp.CheckpointManager, step: int, like):
 
 
 def restore_policy(mngr: ocp.CheckpointManager, step: int, like=None):
-    """The actors' parameters [agents, ...]; `like` gives their shapes (or None to read as saved)."""
+    """policy_of(states) [agents, ...]; `like` gives its shapes (or None to read as saved)."""
     target = ocp.args.StandardRestore(_abstract(like) if like is not None else None)
     return mngr.restore(step, args=ocp.args.Composite(policy=target))["policy"]

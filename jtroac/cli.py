@@ -72,6 +72,9 @@ class Args:
     lr: str = "3e-4"
     """Learning rate of actor, critics and temperature."""
     reward_scale: str = "1.0"
+    """Multiplies rewards in the critic target (Brax's hopper settings use 30)."""
+    normalize_observations: bool = False
+    """Feed actor and critics observations normalised by running statistics (Brax's option)."""
     resume: Optional[str] = None
     """Continue the run in this directory from its latest checkpoint; options not given are the run's own."""
     checkpoint_every: int = 5
@@ -218,6 +221,7 @@ def config(args: Args) -> Config:
         eval_episodes=args.eval_episodes,
         k_max=max(grids(args)["K"]),
         physics=args.physics,
+        normalize_observations=args.normalize_observations,
     )
 
 

@@ -32,6 +32,7 @@ class Config:
     eval_episodes: int = 10  # Appendix B: episodes per evaluation, run as one batch
     k_max: int = 10  # largest K of the run: the line-search histogram has k_max + 2 bins
     physics: str = "brax"  # 'brax' as Brax defines the env; 'fast' Brax's MJX ant solver settings
+    normalize_observations: bool = False  # running mean/std of observations (Brax's option; not the paper's)
 
     @property
     def updates_per_step(self) -> int:

@@ -32,7 +32,7 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345):
     """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies."""
     from jtroac import checkpoint
     from jtroac.rundir import load_config
-    from jtroac.train import make_train
+    from jtroac.train import make_train, stack_agents
 
     config, agents = load_config(run_dir)
     if episodes is not None:
@@ -42,13 +42,11 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345):
     if step is None:
         raise FileNotFoundError(f"{run_dir}: no checkpoint in {checkpoint.directory(run_dir)}")
     trainer = make_train(config)
-    like = jax.eval_shape(
-        jax.vmap(lambda k: trainer.nets.actor.init(k, np.zeros(trainer.env.observation_size, np.float32))),
-        jax.random.split(jax.random.PRNGKey(0), len(agents)),
-    )
-    policy = checkpoint.restore_policy(mngr, step, like)
+    _, hparams = stack_agents(agents)
+    states = jax.eval_shape(jax.vmap(trainer.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
+    policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
-    returns = np.asarray(jax.jit(jax.vmap(trainer.evaluate))(policy, keys))
+    returns = np.asarray(jax.jit(jax.vmap(trainer.evaluate))(policy["actor"], policy["obs_stats"], keys))
     return {a.name: returns[i] for i, a in enumerate(agents)}, step
 
 

@@ -28,6 +28,7 @@ from jax.sharding import NamedSharding, PartitionSpec
 from jtroac import buffer as replay
 from jtroac import learner as learner_lib
 from jtroac import metrics
+from jtroac import normalizer
 from jtroac.config import Config, HParams
 from jtroac.envs import AutoReset, EnvState, make_env, step_keeping_types, strip_weak_types
 from jtroac.exploration import Exploration, explore
@@ -40,6 +41,7 @@ class AgentState:
     learner: learner_lib.Learner
     buffer: replay.Buffer
     env: EnvState  # [num_envs]
+    obs_stats: normalizer.Stats  # running observation statistics (used with normalize_observations)
     previous_action: jax.Array  # [num_envs, A]: the last action, for the discontinuity cost
     has_previous: jax.Array  # [num_envs]: the last action belongs to this episode and was explored
     key: jax.Array
@@ -53,7 +55,7 @@ class Trainer(NamedTuple):
     init: Callable  # (key, hparams) -> AgentState, for one agent
     agent_step: Callable  # (state, hparams, t) -> AgentState, one vector step of one agent
     run_epoch: Callable  # (states [agents], hparams [agents], t0) -> (states, summaries)
-    evaluate: Callable  # (actor_params, key) -> returns [eval_episodes], for one agent
+    evaluate: Callable  # (actor_params, obs_stats, key) -> returns [eval_episodes], for one agent
 
 
 def make_train(config: Config, env=None) -> Trainer:
@@ -74,11 +76,15 @@ def make_train(config: Config, env=None) -> Trainer:
             learner=learner,
             buffer=replay.init(example, config.buffer_size),
             env=env_state,
+            obs_stats=normalizer.init(env.observation_size),
             previous_action=jnp.zeros((num_envs, env.action_size), jnp.float32),
             has_previous=jnp.zeros((num_envs,), jnp.bool_),
             key=k_agent,
             acc=metrics.init(env.action_size, config.k_max),
         )
+
+    def observe(stats, obs):
+        return normalizer.normalize(stats, obs) if config.normalize_observations else obs
 
     def exploration_means(learner, hp, obs, mu, std) -> Exploration:
         def one_state(o, m, s):
@@ -96,6 +102,7 @@ def make_train(config: Config, env=None) -> Trainer:
         def one_update(learner, k):
             k_sample, k_update = jax.random.split(k)
             batch = replay.sample(buffer, k_sample, config.batch_size)
+            batch = batch._replace(obs=observe(state.obs_stats, batch.obs), next_obs=observe(state.obs_stats, batch.next_obs))
             return learner_lib.update(nets, learner, batch, k_update, hp)
 
         learner, losses = jax.lax.scan(one_update, state.learner, jax.random.split(key, updates))
@@ -103,7 +110,10 @@ def make_train(config: Config, env=None) -> Trainer:
 
     def agent_step(state: AgentState, hp: HParams, t) -> AgentState:
         key, k_noise, k_learn = jax.random.split(state.key, 3)
-        obs = state.env.inner.obs
+        raw_obs = state.env.inner.obs
+        obs_stats = normalizer.update(state.obs_stats, raw_obs) if config.normalize_observations else state.obs_stats
+        state = state.replace(obs_stats=obs_stats)
+        obs = observe(obs_stats, raw_obs)
         mu, std = nets.actor.apply(state.learner.actor_params, obs)
         # Warm-up: the first `warmup` transitions come from the unshifted policy pi_T.
         exploring = t * num_envs >= config.warmup
@@ -142,7 +152,7 @@ def make_train(config: Config, env=None) -> Trainer:
             acc=acc,
         )
 
-    def evaluate(actor_params, key) -> jax.Array:
+    def evaluate(actor_params, obs_stats, key) -> jax.Array:
         """Deterministic tanh(mu) returns of `eval_episodes` episodes run as one batch."""
         n = config.eval_episodes
         inner = strip_weak_types(jax.vmap(raw_env.reset)(jax.random.split(key, n)))
@@ -154,7 +164,7 @@ def make_train(config: Config, env=None) -> Trainer:
 
         def step(carry):
             inner, returns, alive, t = carry
-            mu, _ = nets.actor.apply(actor_params, inner.obs)
+            mu, _ = nets.actor.apply(actor_params, observe(obs_stats, inner.obs))
             inner = jax.vmap(lambda s, a: step_keeping_types(raw_env, s, a))(inner, jnp.tanh(mu))
             returns = returns + jnp.where(alive, inner.reward, 0.0)
             return inner, returns, alive & ~(inner.done > 0), t + 1
@@ -169,7 +179,7 @@ def make_train(config: Config, env=None) -> Trainer:
 
         states, _ = jax.lax.scan(vector_step, states, t0 + jnp.arange(config.steps_per_epoch, dtype=jnp.int32))
         keys = jax.vmap(jax.random.split)(states.key)
-        eval_returns = jax.vmap(evaluate)(states.learner.actor_params, keys[:, 1])
+        eval_returns = jax.vmap(evaluate)(states.learner.actor_params, states.obs_stats, keys[:, 1])
         summaries = jax.vmap(metrics.summarize)(states.acc)
         summaries["eval_return"] = eval_returns.mean(-1)
         summaries["eval_return_std"] = eval_returns.std(-1)

@@ -112,3 +112,12 @@ def test_sac_oac_and_troac_learn_pendulum():
     print("final evaluation returns:", final)
     for algo, value in final.items():
         assert value > LEARNING_THRESHOLD, f"{algo} reached only {value:.1f} on pendulum"
+
+
+def test_observation_statistics_count_every_collected_observation_when_on():
+    config = Config(**{**TINY.__dict__, "normalize_observations": True, "num_envs": 2})
+    states, summaries = run_epochs(make_train(config), agents_of(("troac", 0)), epochs=1)
+    assert float(states.obs_stats.count[0]) == config.epoch_steps
+    assert np.isfinite(np.asarray(summaries[0]["eval_return"])).all()
+    off, _ = run_epochs(make_train(TINY), agents_of(("troac", 0)), epochs=1)
+    assert float(off.obs_stats.count[0]) == 0.0  # off: raw observations, nothing collected
