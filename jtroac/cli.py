@@ -149,6 +149,7 @@ def grids(args: Args) -> dict[str, list]:
 def agents(args: Args) -> list[Agent]:
     """Every algorithm x grid point x seed, deduplicated where a field does not apply."""
     algos = [a.strip() for a in args.algo.split(",") if a.strip()]
+    _check(bool(algos), f"--algo needs at least one of {', '.join(ALGOS)}, got {args.algo!r}")
     for algo in algos:
         _check(algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)} (comma-separated), got {algo!r}")
     _check(len(set(algos)) == len(algos), f"--algo lists an algorithm twice: {args.algo!r}")
@@ -255,6 +256,7 @@ def parse(argv=None) -> Args:
         saved = {k: (tuple(v) if k == "hidden" else v) for k, v in run["args"].items() if k in fields}
         # the buffer's default follows --steps: pin it, so that a longer run keeps its buffer
         saved["buffer_size"] = run["config"]["buffer_size"]
+        saved["epoch_steps"] = run["config"]["epoch_steps"]  # likewise capped by --steps
         default = Args(**saved)
     return tyro.cli(Args, args=argv, default=default)
 
@@ -283,6 +285,14 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
                     differences.append(f"{name}.{key} {old_agents[name][key]} -> {value}")
     if differences:
         raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
+
+
+def check_fresh(out: str):
+    """A new run must not land on another run's checkpoints (they would be mixed with its own)."""
+    path = os.path.join(out, "checkpoints")
+    if os.path.isdir(path) and os.listdir(path):
+        raise UsageError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
+                         "or choose another --out")
 
 
 def initialize_distributed():

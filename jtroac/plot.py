@@ -136,7 +136,11 @@ def plot_line_search(env: str, runs: list[Run], out: str) -> str | None:
         totals = run.histograms["j_histogram"].sum(0)  # [agents, k_max + 2]
         for agent, algo, total in zip(run.histograms["agents"], run.histograms["algos"], totals):
             if algo == "troac":
-                j_counts[group_of(str(agent))] = j_counts[group_of(str(agent))] + total
+                previous = j_counts[group_of(str(agent))]
+                if np.ndim(previous):  # pad both to the longer histogram (another run's K_max)
+                    size = max(len(previous), len(total))
+                    previous, total = np.pad(previous, (0, size - len(previous))), np.pad(total, (0, size - len(total)))
+                j_counts[group_of(str(agent))] = previous + total
     for group, total in j_counts.items():
         left.bar(np.arange(len(total)), total / max(total.sum(), 1), alpha=0.6, label=group)
     left.set_xlabel("accepted backtracking index j (last bins: fallbacks)")

@@ -197,8 +197,10 @@ class ResumeError(RuntimeError):
     """A run directory that cannot be resumed as asked."""
 
 
-# Figures that must stay finite; train_return is NaN by design when no episode ended.
-MUST_BE_FINITE = ("critic_loss", "actor_loss", "temperature", "eval_return")
+# Figures that must stay finite; train_return is NaN by design when no episode ended, and the
+# learner's figures are NaN in an epoch with no gradient step (all warm-up).
+MUST_BE_FINITE = ("eval_return",)
+LEARNER_MUST_BE_FINITE = ("critic_loss", "actor_loss", "temperature")
 
 
 def stack_agents(agents) -> tuple[jax.Array, HParams]:
@@ -209,9 +211,12 @@ def stack_agents(agents) -> tuple[jax.Array, HParams]:
 
 
 def check_finite(agents, epoch: int, summaries: dict):
-    for field in MUST_BE_FINITE:
-        values = np.asarray(summaries[field])
-        for i in np.flatnonzero(~np.isfinite(values)):
+    learned = np.asarray(summaries["gradient_steps"]) > 0
+    for field in MUST_BE_FINITE + LEARNER_MUST_BE_FINITE:
+        bad = ~np.isfinite(np.asarray(summaries[field]))
+        if field in LEARNER_MUST_BE_FINITE:
+            bad &= learned
+        for i in np.flatnonzero(bad):
             raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}")
 
 
@@ -243,12 +248,15 @@ def train(
     from jtroac.rundir import RunWriter
     from jtroac.sharding import agent_sharding, gather, put
 
+    largest_k = max(int(a.hparams.as_arrays().max_backtracks) for a in agents)
+    if largest_k > config.k_max:
+        raise ValueError(f"an agent's K ({largest_k}) exceeds config.k_max ({config.k_max}): the j histogram needs k_max >= K")
     trainer = make_train(config, env)
     keys, hparams = stack_agents(agents)
     sharding = agent_sharding(len(agents))
     keys, hparams = put(keys, sharding), put(hparams, sharding)
     states = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(keys, hparams)
-    mngr = checkpoint.manager(run_dir) if run_dir and (checkpoint_every or resume) else None
+    mngr = checkpoint.manager(run_dir) if run_dir and (checkpoint_every or resume or time_limit_s) else None
     start_epoch = 0
     if resume:
         start_epoch = checkpoint.latest(mngr)
@@ -302,7 +310,8 @@ def train(
             raise Diverged(f"{error}; stopping: {where}") from None
         done = epoch + 1
         out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
-        if mngr is not None and checkpoint_every and (done % checkpoint_every == 0 or done == num_epochs or out_of_time):
+        scheduled = checkpoint_every and (done % checkpoint_every == 0 or done == num_epochs)
+        if mngr is not None and (scheduled or out_of_time):
             checkpoint.save(mngr, done, states, checkpoint_buffer)
         if out_of_time:
             log(f"stopping after epoch {done} at the time limit; continue with --resume {run_dir}")
@@ -330,16 +339,18 @@ def main(argv=None) -> int:
         args = cli.parse(argv)
         config = cli.config(args)
         agents = cli.agents(args)
+        out = args.resume or args.out or os.path.join(
+            "runs", f"{args.env}-{args.algo.replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}"
+        )
         if args.resume:
             cli.check_resumable(args.resume, config, agents)
+        else:
+            cli.check_fresh(out)
         cli.initialize_distributed()
         agent_sharding(len(agents))
     except (cli.UsageError, ShardingError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    out = args.resume or args.out or os.path.join(
-        "runs", f"{args.env}-{args.algo.replace(',', '+')}-{time.strftime('%Y%m%d-%H%M%S')}"
-    )
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
     try:
         train(

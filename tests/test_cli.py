@@ -73,3 +73,47 @@ def test_a_sac_agent_ignores_a_delta_grid(tmp_path):
 
     names = [a.name for a in agents(parse(["--algo", "sac,oac", "--delta", "5,10", "--seeds", "2"]))]
     assert names == ["sac-seed0", "sac-seed1", "oac-delta5-seed0", "oac-delta5-seed1", "oac-delta10-seed0", "oac-delta10-seed1"]
+
+
+def test_epochs_of_warmup_only_are_not_mistaken_for_divergence(tmp_path):
+    # 100-step epochs and 200 warm-up steps: epoch 0 takes no gradient step, so no losses
+    args = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "100", "--warmup", "200", "--hidden", "8", "8",
+            "--batch-size", "8", "--eval-episodes", "2", "--checkpoint-every", "0", "--out", str(tmp_path / "r")]
+    assert main(args) == 0
+    metrics = pd.read_csv(tmp_path / "r" / "metrics.csv")
+    assert metrics["gradient_steps"].tolist() == [0, 1, 100, 100]  # learning from t = 199
+
+
+def test_a_new_run_refuses_a_directory_that_holds_checkpoints(tmp_path, capsys):
+    args = ["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
+            "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(tmp_path / "r")]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(args + ["--seed", "7"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "already holds a run with checkpoints" in err and "--resume" in err
+
+
+def test_an_empty_algorithm_list_is_a_one_line_error(capsys):
+    assert main(["--algo", ",", "--env", "pendulum", "--steps", "200", "--warmup", "100"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --algo needs at least one of sac, oac, troac, got ','"
+
+
+def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoint(tmp_path, capsys):
+    from jtroac import checkpoint
+
+    run = tmp_path / "r"
+    # --epoch-steps defaults to 30 000 and is capped by --steps 200; --checkpoint-every 0, yet the
+    # time limit must leave a checkpoint to continue from
+    args = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "200", "--warmup", "100", "--hidden", "8", "8",
+            "--batch-size", "8", "--eval-episodes", "2", "--checkpoint-every", "0", "--time-limit", "0.001",
+            "--out", str(run)]
+    assert main(args) == 0
+    assert checkpoint.latest(checkpoint.manager(str(run))) == 1
+    assert main(["--resume", str(run), "--steps", "600", "--time-limit", "1000", "--checkpoint-every", "1"]) == 0
+    assert sorted(set(pd.read_csv(run / "metrics.csv")["epoch"])) == [0, 1, 2]
+    short = tmp_path / "short"
+    assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
+                 "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(short)]) == 0
+    assert main(["--resume", str(short), "--steps", "400"]) == 0
+    assert len(pd.read_csv(short / "metrics.csv")) == 2
