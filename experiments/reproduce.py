@@ -22,7 +22,7 @@ import pandas as pd
 
 from jtroac import checkpoint, cli
 from jtroac.plot import group_of, plot_all
-from jtroac.train import config_epochs, train
+from jtroac.train import train
 
 
 def run_args(env: str, args) -> list[str]:
@@ -45,7 +45,7 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     parsed = cli.parse(run_args(env, args) + ["--out", run_dir])
     config, agents = cli.config(parsed), cli.agents(parsed)
     done = epochs_done(run_dir)
-    if done >= config_epochs(config):
+    if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
     if done:
@@ -53,7 +53,7 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     print(f"{env}: {'resuming after epoch ' + str(done) if done else 'starting'}", flush=True)
     train(config, agents, run_dir=run_dir, checkpoint_every=1, resume=bool(done), time_limit_s=deadline,
           log=lambda line: print(f"  {env}: {line}", flush=True), extra={"args": vars(parsed)})
-    return epochs_done(run_dir) >= config_epochs(config)
+    return epochs_done(run_dir) >= config.num_epochs
 
 
 def summary_table(run_dir: str, device: str) -> str:

@@ -40,6 +40,10 @@ class Config:
         return int(round(self.num_envs * self.utd))
 
     @property
+    def num_epochs(self) -> int:
+        return self.total_steps // self.epoch_steps
+
+    @property
     def steps_per_epoch(self) -> int:
         """Vector steps per epoch."""
         return self.epoch_steps // self.num_envs

@@ -220,10 +220,6 @@ def check_finite(agents, epoch: int, summaries: dict):
             raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}")
 
 
-def config_epochs(config: Config) -> int:
-    return config.total_steps // config.epoch_steps
-
-
 def train(
     config: Config,
     agents,
@@ -285,7 +281,7 @@ def train(
     compile_s = time.perf_counter() - start
     log(f"compiled {len(agents)} agent(s) on {len(sharding.mesh.devices)} device(s) in {compile_s:.1f} s")
     rows = []
-    num_epochs = config_epochs(config)
+    num_epochs = config.num_epochs
     for epoch in range(start_epoch, num_epochs):
         start = time.perf_counter()
         states, summaries = epoch_fn(states, hparams, jnp.int32(epoch * config.steps_per_epoch))
