@@ -15,7 +15,8 @@ import numpy as np
 
 from jtroac.metrics import HISTOGRAM_BINS
 
-HISTOGRAMS = ("action_histogram", "j_histogram")
+# Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
+PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
 
 
 def hparams_dict(hparams) -> dict:
@@ -41,8 +42,7 @@ class RunWriter:
         self.out = out
         self.agents = agents
         self.metrics_path = os.path.join(out, "metrics.csv")
-        self.histograms = {name: [] for name in HISTOGRAMS}
-        self.boundary = []
+        self.arrays = {name: [] for name in PER_EPOCH_ARRAYS}
         self.columns = None
         os.makedirs(out, exist_ok=True)
         manifest = {
@@ -77,13 +77,11 @@ class RunWriter:
         path = os.path.join(self.out, "histograms.npz")
         if os.path.exists(path):
             saved = np.load(path)
-            for name in HISTOGRAMS:
-                self.histograms[name] = list(saved[name][:epochs])
-            self.boundary = list(saved["boundary_fraction_per_dim"][:epochs])
+            for name in PER_EPOCH_ARRAYS:
+                self.arrays[name] = list(saved[name][:epochs])
 
     def write_epoch(self, rows: list[dict], summaries: dict):
         """Appends one epoch's rows (see `epoch_rows`) and rewrites the histograms."""
-        per_dim = np.asarray(summaries["boundary_fraction_per_dim"])
         new = self.columns is None
         if new:
             self.columns = list(rows[0])
@@ -92,16 +90,14 @@ class RunWriter:
             if new:
                 writer.writeheader()
             writer.writerows(rows)
-        for name in HISTOGRAMS:
-            self.histograms[name].append(np.asarray(summaries[name]))
-        self.boundary.append(per_dim)
+        for name in PER_EPOCH_ARRAYS:
+            self.arrays[name].append(np.asarray(summaries[name]))
         np.savez(
             os.path.join(self.out, "histograms.npz"),
             agents=np.array([a.name for a in self.agents]),
             algos=np.array([a.algo for a in self.agents]),
             bin_edges=np.linspace(-1.0, 1.0, HISTOGRAM_BINS + 1),
-            boundary_fraction_per_dim=np.stack(self.boundary),
-            **{name: np.stack(values) for name, values in self.histograms.items()},
+            **{name: np.stack(values) for name, values in self.arrays.items()},
         )
 
 
@@ -114,7 +110,7 @@ def epoch_rows(agents, epoch: int, env_steps: int, timing: dict, summaries: dict
         row.update(timing)
         for key, value in summaries.items():
             value = np.asarray(value)
-            if key not in HISTOGRAMS and value.ndim == 1:
+            if value.ndim == 1:  # scalars per agent; the histograms go to histograms.npz
                 row[key] = value[i].item()
         for d in range(per_dim.shape[1]):
             row[f"boundary_fraction_dim{d}"] = per_dim[i, d].item()
