@@ -1,6 +1,6 @@
 """Side-by-side throughput on one GPU: raw MJX, Brax's SAC trainer, and jtroac at the same settings.
 
-    python experiments/bench.py --parts ceiling,brax,jtroac --out DIR
+    python experiments/bench.py --parts paper,brax,fast,search,ceiling --out DIR
 
 Writes DIR/bench.json and DIR/bench.md. Every figure is steady state (after compilation and,
 for Brax, after prefill); compile times are reported apart. Brax's SAC trainer calls
@@ -33,18 +33,21 @@ def install_brax_shim():
             lambda *a: jax.device_put(jnp.stack(a)), *xs)
 
 
-def ceiling(env_name: str, batch: int, physics: str, steps: int = 200) -> dict:
-    """Raw env steps/s with random actions in a jitted lax.scan (no reset, no learner)."""
-    from jtroac.envs import make_env, step_keeping_types, strip_weak_types
+def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, auto_reset: bool = False) -> dict:
+    """Raw env steps/s with random actions in a jitted lax.scan (no learner). auto_reset: through
+    jtroac's AutoReset, whose reset runs every step under vmap (DESIGN.md asks what that costs)."""
+    from jtroac.envs import AutoReset, make_env, step_keeping_types, strip_weak_types
 
-    env = make_env(env_name, physics)
+    raw = make_env(env_name, physics)
+    env = AutoReset(raw, 1000) if auto_reset else raw
+    step = (lambda s, a: env.step(s, a)[0]) if auto_reset else (lambda s, a: step_keeping_types(raw, s, a))
     state = strip_weak_types(jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch)))
 
     @jax.jit
     def rollout(state, key):
         def one(state, k):
             action = jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)
-            return jax.vmap(lambda s, a: step_keeping_types(env, s, a))(state, action), None
+            return jax.vmap(step)(state, action), None
         return jax.lax.scan(one, state, jax.random.split(key, steps))[0]
 
     start = time.perf_counter()
@@ -54,7 +57,8 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200) -> dict:
     start = time.perf_counter()
     jax.block_until_ready(rollout(state, jax.random.PRNGKey(3)))
     seconds = time.perf_counter() - start
-    return {"part": f"ceiling b{batch} {physics}", "env_steps_per_s": batch * steps / seconds, "compile_s": compile_s}
+    label = f"ceiling b{batch} {physics}" + (" with AutoReset" if auto_reset else "")
+    return {"part": label, "env_steps_per_s": batch * steps / seconds, "compile_s": compile_s}
 
 
 def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) -> dict:
@@ -80,13 +84,14 @@ def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) ->
 
 
 def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float, batch: int, epoch_steps: int,
-               warmup: int, label: str, physics: str = "brax", **hp) -> dict:
-    """jtroac's trainer; env steps/s (all agents) over the epochs after the first."""
+               warmup: int, label: str, physics: str = "brax", epochs: int = 3, **hp) -> dict:
+    """jtroac's trainer; env steps/s (all agents) over the epochs after the first, training only
+    (evaluation is timed apart, as Brax's training/sps leaves it out)."""
     from jtroac import cli
     from jtroac.train import train
 
     argv = ["--algo", algos, "--seeds", str(seeds), "--env", env_name, "--num-envs", str(num_envs), "--utd", str(utd),
-            "--batch-size", str(batch), "--epoch-steps", str(epoch_steps), "--steps", str(3 * epoch_steps),
+            "--batch-size", str(batch), "--epoch-steps", str(epoch_steps), "--steps", str(epochs * epoch_steps),
             "--warmup", str(warmup), "--physics", physics, "--checkpoint-every", "0"]
     for name, value in hp.items():
         flag = "--" + name.replace("_", "-")
@@ -94,60 +99,188 @@ def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float,
     args = cli.parse(argv)
     config, agents = cli.config(args), cli.agents(args)
     rows = train(config, agents, log=lambda line: print("  ", line, flush=True))
-    steady = [r for r in rows if r["epoch"] > 0]
-    seconds = np.mean([r["epoch_seconds"] for r in steady])
+    steady = [r for r in rows if r["epoch"] > 0 and r["agent"] == rows[0]["agent"]]
+    seconds = np.mean([r["train_seconds"] for r in steady])
     updates = np.mean([r["gradient_steps"] for r in steady])
     return {"part": f"jtroac {algos} x{seeds} {label}", "env_steps_per_s": len(agents) * epoch_steps / seconds,
             "gradient_steps_per_s": len(agents) * updates / seconds, "compile_s": rows[0]["compile_seconds"],
+            "eval_s": float(np.mean([r["eval_seconds"] for r in steady])),
             "eval_return": float(np.mean([r["eval_return"] for r in rows if r["epoch"] == rows[-1]["epoch"]]))}
 
 
+def explore_all_candidates(q_ub, mu, std, *, delta, alpha, max_backtracks, line_search, k_max: int):
+    """The same (mean, j) as jtroac.exploration.explore, from all k_max + 1 candidates in one
+    batched critic call instead of a while_loop (the alternative issue 4 asks to measure)."""
+    from jtroac.exploration import optimistic_shift
+
+    q_mu, grad = jax.value_and_grad(q_ub)(mu)
+    shift = optimistic_shift(grad, std, delta)
+    j = jnp.arange(k_max + 1)
+    candidates = mu + (alpha ** j.astype(mu.dtype))[:, None] * shift
+    accepted = (jax.vmap(q_ub)(candidates) > q_mu) & (j <= max_backtracks)
+    first = jnp.where(accepted.any(), jnp.argmax(accepted), max_backtracks + 1)
+    optimistic = delta > 0
+    j_final = jnp.where(line_search, first, 0)
+    fell_back = line_search & (j_final > max_backtracks)
+    mean = jnp.where(optimistic & ~fell_back, mu + alpha ** jnp.minimum(j_final, max_backtracks) * shift, mu)
+    return mean, jnp.where(optimistic, j_final, 0).astype(jnp.int32)
+
+
+def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> list[dict]:
+    """TROAC's search alone for `states` states of one agent: the while_loop against all
+    candidates at once, with an untrained critic (most states accept early) and with a UCB
+    that rejects every candidate (K + 1 critic calls for every state: the worst case)."""
+    from jtroac.config import preset
+    from jtroac.envs import make_env
+    from jtroac.exploration import explore
+    from jtroac.learner import init as learner_init, make_networks
+    from jtroac.networks import confidence_bound
+
+    env = make_env(env_name)
+    nets = make_networks((256, 256), env.action_size)
+    hp = preset("troac", max_backtracks=k).as_arrays()
+    learner = learner_init(jax.random.PRNGKey(0), nets, hp, env.observation_size, env.action_size)
+    results = []
+    for case in ("untrained critic", "every candidate rejected"):
+        penalty = 0.0 if case == "untrained critic" else 1e6
+
+        def search(use_loop: bool, obs):
+            mu, std = nets.actor.apply(learner.actor_params, obs)
+
+            def one(o, m, s):
+                def q_ub(a):
+                    q = confidence_bound(nets.critic.apply(learner.critic_params, o, jnp.tanh(a)), hp.beta_ub)
+                    return q - penalty * jnp.sum((a - jax.lax.stop_gradient(m)) ** 2)
+
+                kw = dict(delta=hp.delta, alpha=hp.alpha, max_backtracks=hp.max_backtracks, line_search=hp.line_search)
+                if use_loop:
+                    r = explore(q_ub, m, s, **kw)
+                    return r.mean, r.j
+                return explore_all_candidates(q_ub, m, s, k_max=k, **kw)
+
+            return jax.vmap(one)(obs, mu, std)
+
+        def timed(use_loop: bool) -> tuple[float, float]:
+            @jax.jit
+            def many(key):
+                def body(total, k):
+                    obs = jax.random.normal(k, (states, env.observation_size))
+                    mean, j = search(use_loop, obs)
+                    return total + mean.sum() + j.mean(), None
+                return jax.lax.scan(body, 0.0, jax.random.split(key, calls))[0]
+            jax.block_until_ready(many(jax.random.PRNGKey(1)))
+            start = time.perf_counter()
+            jax.block_until_ready(many(jax.random.PRNGKey(2)))
+            _, j = search(use_loop, jax.random.normal(jax.random.PRNGKey(3), (states, env.observation_size)))
+            return (time.perf_counter() - start) / calls * 1e3, float(j.mean())
+
+        loop_ms, loop_j = timed(True)
+        batched_ms, batched_j = timed(False)
+        results.append({"part": f"troac search, {states} states, K={k}, {case}", "while_loop_ms": loop_ms,
+                        "all_candidates_ms": batched_ms, "mean_j": loop_j, "same_mean_j": loop_j == batched_j})
+    return results
+
+
 def markdown(results: list[dict]) -> str:
-    lines = ["| part | env steps/s | grad steps/s | compile (s; Brax: first epoch with compile and prefill) "
-             "| eval return |", "|---|---|---|---|---|"]
-    for r in results:
+    rows = [r for r in results if "env_steps_per_s" in r]
+    lines = ["| part | env steps/s | grad steps/s | ratio | compile (s) | eval per epoch (s) | eval return |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
         compile_s = r.get("compile_s", r.get("first_epoch_with_compile_and_prefill_s"))
-        grad = r.get("gradient_steps_per_s")
-        lines.append(f"| {r['part']} | {r['env_steps_per_s']:.0f} | {'' if grad is None else f'{grad:.0f}'} | "
-                     f"{'' if compile_s is None else f'{compile_s:.1f}'} | {r.get('eval_return') or ''} |")
+        cells = [r["part"], f"{r['env_steps_per_s']:.0f}", fmt(r.get("gradient_steps_per_s"), ".0f"),
+                 f"{r['ratio']:.2f}x {r['vs']}" if "ratio" in r else "", fmt(compile_s, ".1f"), fmt(r.get("eval_s"), ".1f"),
+                 fmt(r.get("eval_return"), ".1f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    searches = [r for r in results if "while_loop_ms" in r]
+    if searches:
+        lines += ["", "| search | while_loop (ms) | all candidates (ms) | mean j | same j |", "|---|---|---|---|---|"]
+        for r in searches:
+            lines.append(f"| {r['part']} | {r['while_loop_ms']:.3f} | {r['all_candidates_ms']:.3f} | "
+                         f"{r['mean_j']:.2f} | {r['same_mean_j']} |")
     return "\n".join(lines)
 
 
-def main():
+def fmt(value, spec: str) -> str:
+    return "" if value is None else format(value, spec)
+
+
+PARTS = ("paper", "brax", "fast", "search", "ceiling")
+
+
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", default="ceiling,brax,jtroac")
+    parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {', '.join(PARTS)}")
     parser.add_argument("--env", default="hopper")
-    parser.add_argument("--epoch-steps", type=int, default=12800, help="env steps per agent per timed epoch")
-    parser.add_argument("--algos", default="sac,troac", help="jtroac algorithms to time, one run each")
+    parser.add_argument("--epoch-steps", type=int, default=12800,
+                        help="env steps per agent per timed epoch at Brax's settings (128 envs)")
+    parser.add_argument("--paper-epoch-steps", type=int, default=1000,
+                        help="env steps per agent per timed epoch in the paper's regime (1 env)")
+    parser.add_argument("--algos", default="sac,oac,troac", help="jtroac algorithms to time, one run each")
+    parser.add_argument("--sweep-envs", type=int, default=128, help="envs per agent of the reproduction's sweep")
     parser.add_argument("--out", default="bench-out")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        parser.error(f"--parts: unknown {', '.join(unknown)}; choose from {', '.join(PARTS)}")
     os.makedirs(args.out, exist_ok=True)
-    parts, results = args.parts.split(","), []
+    results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
+    algos = args.algos.split(",")
     brax_like = dict(num_envs=128, utd=0.5, batch=512, warmup=8192, gamma=0.997, lr=6e-4, reward_scale=30.0,
                      normalize_observations=True)
+    paper = dict(num_envs=1, utd=1.0, batch=256, warmup=args.paper_epoch_steps // 2, epochs=2)
 
-    def record(result):
+    def record(result, vs=None, scale=1.0):
+        """vs: the baseline's name (its figure times `scale`, e.g. 1 for 15 runs in sequence)."""
         result["device"] = device
+        if vs in baselines:
+            result["vs"], result["ratio"] = vs, result["env_steps_per_s"] / (scale * baselines[vs])
         results.append(result)
         print(json.dumps(result), flush=True)
         with open(os.path.join(args.out, "bench.json"), "w") as f:
             json.dump(results, f, indent=2)
         with open(os.path.join(args.out, "bench.md"), "w") as f:
             f.write(markdown(results) + "\n")
+        return result
 
-    if "ceiling" in parts:
-        record(ceiling(args.env, 128, "brax"))
+    def baseline(name, result):
+        baselines[name] = record(result)["env_steps_per_s"]
+
+    if "paper" in parts:  # 1 env per agent, 1 gradient step per env step, batch 256
+        settings = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
+                        reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
+        baseline("brax-1", brax_sac(args.env, args.paper_epoch_steps, settings, "paper regime (1 env, 1 update/step)"))
+        for algo in algos:
+            record(jtroac_run(args.env, algo, 1, epoch_steps=args.paper_epoch_steps, label="paper regime", **paper),
+                   vs="brax-1")
+        # 15 Brax runs one after another run at one run's env steps/s: the ratio is to that.
+        record(jtroac_run(args.env, ",".join(algos), 5, epoch_steps=args.paper_epoch_steps,
+                          label="sweep, paper regime", **paper), vs="brax-1")
     if "brax" in parts:
-        record(brax_sac(args.env, args.epoch_steps, BRAX_HOPPER, "hopper settings (128 envs, batch 512, 64 updates)"))
-    if "jtroac" in parts:
-        for algo in args.algos.split(","):
-            record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps, label="brax hopper settings", **brax_like))
+        baseline("brax-128", brax_sac(args.env, args.epoch_steps, BRAX_HOPPER,
+                                      "hopper settings (128 envs, batch 512, 64 updates)"))
+        for algo in algos:
+            result = record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps, label="brax hopper settings",
+                                       **brax_like), vs="brax-128")
+            if algo == "sac":
+                baselines["sac-128"] = result["env_steps_per_s"]
     if "fast" in parts:
-        record(ceiling(args.env, 128, "fast"))
-        for algo in args.algos.split(","):
-            record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps, label="brax settings, physics fast",
-                              physics="fast", **brax_like))
+        baseline("ceiling-128-fast", ceiling(args.env, 128, "fast"))
+        for algo in algos:
+            result = record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps,
+                                       label="brax settings, physics fast", physics="fast", **brax_like),
+                            vs="sac-128-fast")
+            if algo == "sac":
+                baselines["sac-128-fast"] = result["env_steps_per_s"]
+    if "search" in parts:
+        for states in (128, 15 * args.sweep_envs):
+            for result in search_cost(args.env, states):
+                record(result)
+    if "ceiling" in parts:
+        for batch in (1, 15, 128, 15 * args.sweep_envs):
+            baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))
+        record(ceiling(args.env, 128, "brax", auto_reset=True), vs="ceiling-128")
     print(markdown(results))
 
 

@@ -55,6 +55,8 @@ class Trainer(NamedTuple):
     init: Callable  # (key, hparams) -> AgentState, for one agent
     agent_step: Callable  # (state, hparams, t) -> AgentState, one vector step of one agent
     run_epoch: Callable  # (states [agents], hparams [agents], t0) -> (states, summaries)
+    train_steps: Callable  # run_epoch's first part: (states, hparams, t0) -> states
+    finish_epoch: Callable  # its second part, the evaluation: states -> (states, summaries)
     evaluate: Callable  # (actor_params, obs_stats, key) -> returns [eval_episodes], for one agent
 
 
@@ -171,13 +173,16 @@ def make_train(config: Config, env=None) -> Trainer:
 
         return jax.lax.while_loop(running, step, carry)[1]
 
-    def run_epoch(states: AgentState, hparams: HParams, t0):
-        """One epoch of all agents: steps_per_epoch vector steps, then evaluation and summaries."""
+    def train_steps(states: AgentState, hparams: HParams, t0) -> AgentState:
+        """All agents' steps_per_epoch vector steps: acting, storing and learning."""
 
         def vector_step(states, t):
             return jax.vmap(agent_step, in_axes=(0, 0, None))(states, hparams, t), None
 
-        states, _ = jax.lax.scan(vector_step, states, t0 + jnp.arange(config.steps_per_epoch, dtype=jnp.int32))
+        return jax.lax.scan(vector_step, states, t0 + jnp.arange(config.steps_per_epoch, dtype=jnp.int32))[0]
+
+    def finish_epoch(states: AgentState):
+        """The epoch's evaluation and summaries; fresh accumulators for the next epoch."""
         keys = jax.vmap(jax.random.split)(states.key)
         eval_returns = jax.vmap(evaluate)(states.learner.actor_params, states.obs_stats, keys[:, 1])
         summaries = jax.vmap(metrics.summarize)(states.acc)
@@ -186,7 +191,15 @@ def make_train(config: Config, env=None) -> Trainer:
         fresh = jax.vmap(lambda _: metrics.init(env.action_size, config.k_max))(states.key)
         return states.replace(key=keys[:, 0], acc=fresh), summaries
 
-    return Trainer(config, env, nets, init, agent_step, run_epoch, evaluate)
+    def run_epoch(states: AgentState, hparams: HParams, t0):
+        """One epoch of all agents: training steps, then evaluation and summaries."""
+        return finish_epoch(train_steps(states, hparams, t0))
+
+    return Trainer(config, env, nets, init, agent_step, run_epoch, train_steps, finish_epoch, evaluate)
+
+
+# Per-epoch timing columns of metrics.csv: the only ones that differ between identical runs.
+TIMING = ("epoch_seconds", "train_seconds", "eval_seconds", "compile_seconds", "env_steps_per_s")
 
 
 class Diverged(RuntimeError):
@@ -271,25 +284,33 @@ def train(
     # Pinned shardings: the epoch's outputs come back sharded as its inputs, so the compiled
     # program takes them again (XLA would otherwise be free to choose other layouts).
     replicated = NamedSharding(sharding.mesh, PartitionSpec())
-    epoch_fn = jax.jit(
-        trainer.run_epoch,
+    # Training and evaluation are compiled apart so that their times are reported apart
+    # (Brax's training/sps excludes evaluation too); one host sync between them per epoch.
+    steps_fn = jax.jit(
+        trainer.train_steps,
         donate_argnums=0,
         in_shardings=(sharding, sharding, replicated),
-        out_shardings=(sharding, sharding),
-    )
-    epoch_fn = epoch_fn.lower(states, hparams, jnp.int32(0)).compile()
+        out_shardings=sharding,
+    ).lower(states, hparams, jnp.int32(0)).compile()
+    finish_fn = jax.jit(
+        trainer.finish_epoch, donate_argnums=0, in_shardings=(sharding,), out_shardings=(sharding, sharding)
+    ).lower(states).compile()
     compile_s = time.perf_counter() - start
     log(f"compiled {len(agents)} agent(s) on {len(sharding.mesh.devices)} device(s) in {compile_s:.1f} s")
     rows = []
     num_epochs = config.num_epochs
     for epoch in range(start_epoch, num_epochs):
         start = time.perf_counter()
-        states, summaries = epoch_fn(states, hparams, jnp.int32(epoch * config.steps_per_epoch))
+        states = jax.block_until_ready(steps_fn(states, hparams, jnp.int32(epoch * config.steps_per_epoch)))
+        train_s = time.perf_counter() - start
+        states, summaries = finish_fn(states)
         summaries = gather(summaries)
         seconds = time.perf_counter() - start
         env_steps = (epoch + 1) * config.steps_per_epoch * config.num_envs
-        timing = {
+        timing = {  # the columns of TIMING
             "epoch_seconds": seconds,
+            "train_seconds": train_s,
+            "eval_seconds": seconds - train_s,
             "compile_seconds": compile_s,
             "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
         }

@@ -16,14 +16,14 @@ from jtroac.cli import Agent
 from jtroac.config import Config, preset
 from jtroac.envs import Pendulum
 from jtroac.evaluate import evaluate
-from jtroac.train import Diverged, main, train
+from jtroac.train import TIMING as TIMING_COLUMNS, Diverged, main, train
 
 RUN = [
     "--algo", "sac,troac", "--env", "pendulum", "--steps", "8000", "--epoch-steps", "2000", "--warmup", "500",
     "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "50", "--eval-episodes", "2",
     "--checkpoint-every", "1",
 ]
-TIMING = ["epoch_seconds", "compile_seconds", "env_steps_per_s"]
+TIMING = list(TIMING_COLUMNS)
 
 
 def cli(*args, **kwargs):

@@ -444,3 +444,33 @@ def test_traced_k_does_not_recompile():
     for k in (0, 3, 10):
         for line_search in (False, True):
             run(jnp.float32(DELTA), jnp.float32(0.5), jnp.int32(k), jnp.bool_(line_search))
+
+
+def test_all_candidates_variant_of_the_benchmark_matches_the_while_loop():
+    # experiments/bench.py times this batched variant against the while_loop: it must be the
+    # same search (first strictly improving j, fallback K + 1, SAC and OAC untouched).
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+    from bench import explore_all_candidates
+
+    n, a, k_max = 256, 3, 10
+    rng = np.random.default_rng(1)
+    m = rng.normal(size=(n, a, a))
+    f32 = lambda x: jnp.asarray(x, jnp.float32)
+    args = (f32((m + np.swapaxes(m, 1, 2)) / 2), f32(rng.normal(size=(n, a))), f32(rng.normal(size=(n, a))),
+            f32(np.exp(rng.uniform(-2.0, 1.0, size=(n, a)))), f32(rng.uniform(0.0, 30.0, size=n)),
+            f32(rng.uniform(0.2, 0.8, size=n)), jnp.asarray(rng.integers(0, k_max + 1, size=n), jnp.int32),
+            jnp.asarray(rng.random(n) < 0.7))
+
+    def both(m, b, mu, std, delta, alpha, k, line_search):
+        q = lambda x: x @ m @ x + b @ x
+        kw = dict(delta=delta, alpha=alpha, max_backtracks=k, line_search=line_search)
+        loop = explore(q, mu, std, **kw)
+        return loop.mean, loop.j, *explore_all_candidates(q, mu, std, k_max=k_max, **kw)
+
+    loop_mean, loop_j, all_mean, all_j = jax.jit(jax.vmap(both))(*args)
+    np.testing.assert_array_equal(loop_j, all_j)
+    np.testing.assert_allclose(loop_mean, all_mean, rtol=1e-6, atol=1e-6)
+    assert len(np.unique(np.asarray(loop_j))) > 3  # early, late and fallback j all occur

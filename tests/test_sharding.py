@@ -7,6 +7,8 @@ import sys
 import pandas as pd
 import pytest
 
+from jtroac.train import TIMING
+
 RUN = ["-m", "jtroac.train", "--algo", "sac,troac", "--seeds", "2", "--env", "pendulum", "--steps", "400",
        "--epoch-steps", "200", "--warmup", "100", "--hidden", "16", "16", "--batch-size", "16",
        "--episode-length", "40", "--eval-episodes", "2", "--checkpoint-every", "0"]
@@ -25,7 +27,7 @@ def test_four_devices_train_the_same_agents_as_one(tmp_path):
     assert four.returncode == 0, out_four
     assert one.returncode == 0, out_one
     assert "on 4 device(s)" in out_four and "on 1 device(s)" in out_one
-    timing = ["epoch_seconds", "compile_seconds", "env_steps_per_s"]
+    timing = list(TIMING)
     a = pd.read_csv(tmp_path / "four" / "metrics.csv").drop(columns=timing)
     b = pd.read_csv(tmp_path / "one" / "metrics.csv").drop(columns=timing)
     pd.testing.assert_frame_equal(a, b, rtol=1e-4, atol=1e-4)

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Every GPU figure of docs/benchmarks.md and docs/results.md, in the order that matters most
+# if the machine goes back early. Started in the background on the GPU machine (DESIGN.md,
+# "Long runs"): setsid nohup bash experiments/gpu_session.sh /tmp/gpu > /tmp/gpu.log 2>&1 &
+# Each stage writes under $1; a stage already done (its marker exists) is skipped.
+set -u
+out=${1:-/tmp/gpu}
+mkdir -p "$out"
+export JAX_COMPILATION_CACHE_DIR=$out/jax-cache  # identical programs (SAC vs TROAC: traced hparams) compile once
+export PYTHONUNBUFFERED=1
+
+stage() {  # stage NAME COMMAND...: runs once, logs to $out/NAME.log
+  local name=$1; shift
+  [ -e "$out/$name.done" ] && return
+  echo "== $(date -u +%FT%TZ) $name: $*"
+  local start=$SECONDS
+  "$@" > "$out/$name.log" 2>&1
+  echo "== $(date -u +%FT%TZ) $name: exit $? after $((SECONDS - start)) s"
+  touch "$out/$name.done"
+}
+
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$out/device.txt" 2>&1
+python3 -c "import jax, mujoco, brax; print(jax.__version__, jax.devices(), mujoco.__version__, brax.__version__)" >> "$out/device.txt" 2>&1
+
+reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128
+           --out "$out/reproduce" --no-checkpoint-buffer)
+# Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC, jtroac one agent, 3 x 5 sweep.
+stage bench-paper python3 experiments/bench.py --parts paper --out "$out/bench-paper"
+# Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
+stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
+# Issue 4: Brax's hopper settings, physics fast, the search alone, the MJX ceiling.
+stage bench-rest python3 experiments/bench.py --parts brax,fast,search,ceiling --out "$out/bench-rest"
+stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
+stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
+stage reproduce-all "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"
+echo "== all stages done"
