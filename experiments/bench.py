@@ -171,8 +171,10 @@ def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> li
             jax.block_until_ready(many(jax.random.PRNGKey(1)))
             start = time.perf_counter()
             jax.block_until_ready(many(jax.random.PRNGKey(2)))
-            _, j = search(use_loop, jax.random.normal(jax.random.PRNGKey(3), (states, env.observation_size)))
-            return (time.perf_counter() - start) / calls * 1e3, float(j.mean())
+            ms = (time.perf_counter() - start) / calls * 1e3
+            obs = jax.random.normal(jax.random.PRNGKey(3), (states, env.observation_size))
+            _, j = jax.jit(search, static_argnums=0)(use_loop, obs)
+            return ms, float(j.mean())
 
         loop_ms, loop_j = timed(True)
         batched_ms, batched_j = timed(False)

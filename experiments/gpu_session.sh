@@ -15,7 +15,8 @@ stage() {  # stage NAME COMMAND...: runs once, logs to $out/NAME.log
   echo "== $(date -u +%FT%TZ) $name: $*"
   local start=$SECONDS
   "$@" > "$out/$name.log" 2>&1
-  echo "== $(date -u +%FT%TZ) $name: exit $? after $((SECONDS - start)) s"
+  local rc=$?
+  echo "== $(date -u +%FT%TZ) $name: exit $rc after $((SECONDS - start)) s"
   touch "$out/$name.done"
 }
 
