@@ -183,6 +183,47 @@ def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> li
     return results
 
 
+def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 1000) -> dict:
+    """jtroac's gradient step alone (sample from a full 1M buffer, update, Polyak), `agents`
+    vmapped, in a jitted lax.scan: DESIGN.md's floor is 0.108 ms (1 agent), 0.281 ms (15)."""
+    from jtroac import buffer as replay
+    from jtroac import learner as learner_lib
+    from jtroac.config import preset
+    from jtroac.envs import AutoReset, make_env
+
+    env = AutoReset(make_env(env_name), 1000)
+    obs_size, act_size = env.observation_size, env.action_size
+    nets = learner_lib.make_networks((256, 256), act_size)
+    hp = jax.tree_util.tree_map(lambda x: jnp.stack([x] * agents), preset("troac").as_arrays())
+
+    def init(key):
+        k_learner, k_data = jax.random.split(key)
+        o, a = jax.random.normal(k_data, (2, 1_000_000, obs_size)), jnp.tanh(jax.random.normal(k_data, (1_000_000, act_size)))
+        data = learner_lib.Batch(o[0], a, o[0, :, 0], o[1], o[1, :, 0] > 2.0)
+        buffer = replay.add(replay.init(jax.tree_util.tree_map(lambda x: x[0], data), 1_000_000), data)
+        return learner_lib.init(k_learner, nets, preset("troac").as_arrays(), obs_size, act_size), buffer
+
+    learners, buffers = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), agents))
+
+    @jax.jit
+    def many(learners, key):
+        def one_agent(learner, buffer, hp, key):
+            def step(learner, k):
+                k_sample, k_update = jax.random.split(k)
+                return learner_lib.update(nets, learner, replay.sample(buffer, k_sample, batch), k_update, hp)[0], None
+            return jax.lax.scan(step, learner, jax.random.split(key, updates))[0]
+        return jax.vmap(one_agent)(learners, buffers, hp, jax.random.split(key, agents))
+
+    start = time.perf_counter()
+    learners = jax.block_until_ready(many(learners, jax.random.PRNGKey(1)))
+    compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    jax.block_until_ready(many(learners, jax.random.PRNGKey(2)))
+    ms = (time.perf_counter() - start) / updates * 1e3
+    return {"part": f"learner alone, {agents} agent(s), batch {batch}", "ms_per_update": ms,
+            "gradient_steps_per_s": agents * 1e3 / ms, "compile_s": compile_s}
+
+
 def markdown(results: list[dict]) -> str:
     rows = [r for r in results if "env_steps_per_s" in r]
     lines = ["| part | env steps/s | grad steps/s | ratio | compile (s) | eval per epoch (s) | eval return |",
@@ -193,6 +234,11 @@ def markdown(results: list[dict]) -> str:
                  f"{r['ratio']:.2f}x {r['vs']}" if "ratio" in r else "", fmt(compile_s, ".1f"), fmt(r.get("eval_s"), ".1f"),
                  fmt(r.get("eval_return"), ".1f")]
         lines.append("| " + " | ".join(cells) + " |")
+    learners = [r for r in results if "ms_per_update" in r]
+    if learners:
+        lines += ["", "| learner | ms per (vmapped) update | grad steps/s | compile (s) |", "|---|---|---|---|"]
+        for r in learners:
+            lines.append(f"| {r['part']} | {r['ms_per_update']:.3f} | {r['gradient_steps_per_s']:.0f} | {r['compile_s']:.1f} |")
     searches = [r for r in results if "while_loop_ms" in r]
     if searches:
         lines += ["", "| search | while_loop (ms) | all candidates (ms) | mean j | same j |", "|---|---|---|---|---|"]
@@ -206,7 +252,7 @@ def fmt(value, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
-PARTS = ("paper", "brax", "fast", "search", "ceiling")
+PARTS = ("paper", "brax", "fast", "learner", "search", "ceiling")
 
 
 def main(argv=None):
@@ -275,6 +321,9 @@ def main(argv=None):
                             vs="sac-128-fast")
             if algo == "sac":
                 baselines["sac-128-fast"] = result["env_steps_per_s"]
+    if "learner" in parts:
+        for agents in (1, 15):
+            record(learner_cost(args.env, agents))
     if "search" in parts:
         for states in (128, 15 * args.sweep_envs):
             for result in search_cost(args.env, states):
