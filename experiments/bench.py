@@ -263,7 +263,8 @@ def main(argv=None):
                         help="env steps per agent per timed epoch at Brax's settings (128 envs)")
     parser.add_argument("--paper-epoch-steps", type=int, default=1000,
                         help="env steps per agent per timed epoch in the paper's regime (1 env)")
-    parser.add_argument("--algos", default="sac,oac,troac", help="jtroac algorithms to time, one run each")
+    parser.add_argument("--algos", default="sac,oac,troac",
+                        help="jtroac algorithms to time one by one (the sweep is always sac,oac,troac x 5)")
     parser.add_argument("--sweep-envs", type=int, default=128, help="envs per agent of the reproduction's sweep")
     parser.add_argument("--out", default="bench-out")
     args = parser.parse_args(argv)
@@ -303,7 +304,7 @@ def main(argv=None):
             record(jtroac_run(args.env, algo, 1, epoch_steps=args.paper_epoch_steps, label="paper regime", **paper),
                    vs="brax-1")
         # 15 Brax runs one after another run at one run's env steps/s: the ratio is to that.
-        record(jtroac_run(args.env, ",".join(algos), 5, epoch_steps=args.paper_epoch_steps,
+        record(jtroac_run(args.env, "sac,oac,troac", 5, epoch_steps=args.paper_epoch_steps,
                           label="sweep, paper regime", **paper), vs="brax-1")
     if "brax" in parts:
         baseline("brax-128", brax_sac(args.env, args.epoch_steps, BRAX_HOPPER,

@@ -30,7 +30,7 @@ stage bench-paper python3 experiments/bench.py --parts paper --out "$out/bench-p
 # Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
 stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
 # Issue 4: Brax's hopper settings, physics fast, the search alone, the MJX ceiling.
-stage bench-rest python3 experiments/bench.py --parts brax,fast,learner,search,ceiling --out "$out/bench-rest"
+stage bench-rest python3 experiments/bench.py --parts brax,fast,learner,search,ceiling --algos sac,troac --out "$out/bench-rest"
 stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
 stage reproduce-all "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"
