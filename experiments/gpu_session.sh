@@ -27,10 +27,12 @@ reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 -
            --out "$out/reproduce" --no-checkpoint-buffer)
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC, jtroac one agent, 3 x 5 sweep.
 stage bench-paper python3 experiments/bench.py --parts paper --out "$out/bench-paper"
+# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there.
+stage bench-brax python3 experiments/bench.py --parts brax --algos sac,troac --out "$out/bench-brax"
 # Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
 stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
-# Issue 4: Brax's hopper settings, physics fast, the search alone, the MJX ceiling.
-stage bench-rest python3 experiments/bench.py --parts brax,fast,learner,search,ceiling --algos sac,troac --out "$out/bench-rest"
+# Issue 4: physics fast, the learner and the search alone, the MJX ceiling.
+stage bench-more python3 experiments/bench.py --parts fast,learner,search,ceiling --algos sac,troac --out "$out/bench-more"
 stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
 stage reproduce-all "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"
