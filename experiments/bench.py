@@ -1,6 +1,6 @@
 """Side-by-side throughput on one GPU: raw MJX, Brax's SAC trainer, and jtroac at the same settings.
 
-    python experiments/bench.py --parts paper,brax,fast,search,ceiling --out DIR
+    python experiments/bench.py --parts paper,sweep,brax,fast,learner,search,ceiling --out DIR
 
 Writes DIR/bench.json and DIR/bench.md. Every figure is steady state (after compilation and,
 for Brax, after prefill); compile times are reported apart. Brax's SAC trainer calls
@@ -252,7 +252,7 @@ def fmt(value, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
-PARTS = ("paper", "brax", "fast", "learner", "search", "ceiling")
+PARTS = ("paper", "sweep", "brax", "fast", "learner", "search", "ceiling")
 
 
 def main(argv=None):
@@ -303,6 +303,7 @@ def main(argv=None):
         for algo in algos:
             record(jtroac_run(args.env, algo, 1, epoch_steps=args.paper_epoch_steps, label="paper regime", **paper),
                    vs="brax-1")
+    if "sweep" in parts:
         # 15 Brax runs one after another run at one run's env steps/s: the ratio is to that.
         record(jtroac_run(args.env, "sac,oac,troac", 5, epoch_steps=args.paper_epoch_steps,
                           label="sweep, paper regime", **paper), vs="brax-1")

@@ -26,7 +26,7 @@ python3 -c "import jax, mujoco, brax; print(jax.__version__, jax.devices(), mujo
 reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128
            --out "$out/reproduce" --no-checkpoint-buffer)
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC, jtroac one agent, 3 x 5 sweep.
-stage bench-paper python3 experiments/bench.py --parts paper --out "$out/bench-paper"
+stage bench-paper python3 experiments/bench.py --parts paper,sweep --out "$out/bench-paper"
 # Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there.
 stage bench-brax python3 experiments/bench.py --parts brax --algos sac,troac --out "$out/bench-brax"
 # Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
