@@ -136,20 +136,19 @@ class AutoReset:
         return EnvState(inner=inner, steps=jnp.int32(0), episode_return=jnp.float32(0.0), key=key)
 
     def step(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Step]:
+        """One env: the step, then a fresh random start where the episode ended."""
+        stepped, transition = self.step_without_reset(state, action)
+        return self.reset_where(stepped, transition.done), transition
+
+    def step_without_reset(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Step]:
+        """The step alone; the caller resets where `done` (the trainer does it for all envs at
+        once, and only on steps where some episode ended: see jtroac.train.reset_finished)."""
         inner = step_keeping_types(self.env, state.inner, action)
         steps = state.steps + 1
         episode_return = state.episode_return + inner.reward
         terminated = inner.done > 0
         done = terminated | (steps >= self.episode_length)
-        # Under vmap this reset runs every step and a select keeps it only where done.
-        fresh = self.reset(state.key)
-        step_state = EnvState(
-            inner=inner,
-            steps=steps,
-            episode_return=episode_return,
-            key=fresh.key,
-        )
-        next_state = jax.tree_util.tree_map(lambda r, x: jnp.where(done, r, x), fresh, step_state)
+        stepped = EnvState(inner=inner, steps=steps, episode_return=episode_return, key=state.key)
         transition = Step(
             obs=state.inner.obs,
             action=action,
@@ -159,4 +158,10 @@ class AutoReset:
             done=done,
             episode_return=jnp.where(done, episode_return, 0.0),
         )
-        return next_state, transition
+        return stepped, transition
+
+    def reset_where(self, state: EnvState, done: jax.Array) -> EnvState:
+        """A fresh start (from the state's own key, which then advances) where done, else state.
+        Under vmap both are computed and a select keeps one."""
+        fresh = self.reset(state.key)
+        return jax.tree_util.tree_map(lambda r, x: jnp.where(done, r, x), fresh, state)

@@ -53,11 +53,21 @@ class Trainer(NamedTuple):
     env: AutoReset
     nets: learner_lib.Networks
     init: Callable  # (key, hparams) -> AgentState, for one agent
-    agent_step: Callable  # (state, hparams, t) -> AgentState, one vector step of one agent
+    agent_step: Callable  # (state, hparams, t) -> (AgentState, done [num_envs]): one vector step, resets left out
     run_epoch: Callable  # (states [agents], hparams [agents], t0) -> (states, summaries)
     train_steps: Callable  # run_epoch's first part: (states, hparams, t0) -> states
     finish_epoch: Callable  # its second part, the evaluation: states -> (states, summaries)
     evaluate: Callable  # (actor_params, obs_stats, key) -> returns [eval_episodes], for one agent
+
+
+def reset_finished(env: AutoReset, env_states: EnvState, done: jax.Array) -> EnvState:
+    """Fresh starts where episodes ended ([agents, num_envs]), computed only on the vector steps
+    where one did. Called outside every vmap, so the cond stays a branch: inside a vmap it would
+    become a select, and the reset (an MJX forward pass) would run at every step, which costs a
+    quarter of a batch-1 hopper step (docs/benchmarks.md)."""
+    return jax.lax.cond(
+        done.any(), lambda s: jax.vmap(jax.vmap(env.reset_where))(s, done), lambda s: s, env_states
+    )
 
 
 def make_train(config: Config, env=None) -> Trainer:
@@ -110,7 +120,7 @@ def make_train(config: Config, env=None) -> Trainer:
         learner, losses = jax.lax.scan(one_update, state.learner, jax.random.split(key, updates))
         return learner, metrics.add_losses(state.acc, losses)
 
-    def agent_step(state: AgentState, hp: HParams, t) -> AgentState:
+    def agent_step(state: AgentState, hp: HParams, t) -> tuple[AgentState, jax.Array]:
         key, k_noise, k_learn = jax.random.split(state.key, 3)
         raw_obs = state.env.inner.obs
         obs_stats = normalizer.update(state.obs_stats, raw_obs) if config.normalize_observations else state.obs_stats
@@ -126,7 +136,7 @@ def make_train(config: Config, env=None) -> Trainer:
             lambda: Exploration(mean=mu, j=jnp.zeros((num_envs,), jnp.int32), q_mu=zeros, q_mean=zeros),
         )
         action = jnp.tanh(search.mean + std * jax.random.normal(k_noise, mu.shape))
-        env_state, step = jax.vmap(env.step)(state.env, action)
+        env_state, step = jax.vmap(env.step_without_reset)(state.env, action)
         buffer = replay.add(
             state.buffer, learner_lib.Batch(step.obs, step.action, step.reward, step.next_obs, step.terminated)
         )
@@ -152,7 +162,7 @@ def make_train(config: Config, env=None) -> Trainer:
             has_previous=~step.done & exploring,
             key=key,
             acc=acc,
-        )
+        ), step.done
 
     def evaluate(actor_params, obs_stats, key) -> jax.Array:
         """Deterministic tanh(mu) returns of `eval_episodes` episodes run as one batch."""
@@ -177,7 +187,8 @@ def make_train(config: Config, env=None) -> Trainer:
         """All agents' steps_per_epoch vector steps: acting, storing and learning."""
 
         def vector_step(states, t):
-            return jax.vmap(agent_step, in_axes=(0, 0, None))(states, hparams, t), None
+            states, done = jax.vmap(agent_step, in_axes=(0, 0, None))(states, hparams, t)
+            return states.replace(env=reset_finished(env, states.env, done)), None
 
         return jax.lax.scan(vector_step, states, t0 + jnp.arange(config.steps_per_epoch, dtype=jnp.int32))[0]
 

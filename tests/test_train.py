@@ -121,3 +121,36 @@ def test_observation_statistics_count_every_collected_observation_when_on():
     assert np.isfinite(np.asarray(summaries[0]["eval_return"])).all()
     off, _ = run_epochs(make_train(TINY), agents_of(("troac", 0)), epochs=1)
     assert float(off.obs_stats.count[0]) == 0.0  # off: raw observations, nothing collected
+
+
+def test_finished_episodes_are_reset_only_on_steps_where_one_ended():
+    # The reset runs in a cond outside the vmaps: skipped when no episode ended, and where some
+    # did it replaces exactly those envs. The callback counts how often the reset really runs.
+    from jtroac.envs import AutoReset, Pendulum
+    from jtroac.train import reset_finished
+
+    calls = []
+
+    class CountingPendulum(Pendulum):
+        def reset(self, rng):
+            jax.debug.callback(lambda: calls.append(1))
+            return super().reset(rng)
+
+    env = AutoReset(CountingPendulum(), 5)
+    keys = jax.random.split(jax.random.PRNGKey(0), 6).reshape(2, 3, 2)
+    states = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
+    stepped = jax.jit(jax.vmap(jax.vmap(lambda s: env.step_without_reset(s, jnp.ones(1))[0])))(states)
+    reset = jax.jit(lambda s, d: reset_finished(env, s, d))
+    calls.clear()
+
+    none = jnp.zeros((2, 3), bool)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, jax.block_until_ready(reset(stepped, none)), stepped)
+    assert not calls
+
+    done = none.at[1, 2].set(True)
+    after = jax.block_until_ready(reset(stepped, done))
+    assert calls
+    expected = jax.vmap(jax.vmap(env.reset_where))(stepped, done)
+    jax.tree_util.tree_map(np.testing.assert_array_equal, after, expected)
+    np.testing.assert_array_equal(after.steps, np.where(done, 0, 1))
+    assert not np.array_equal(after.key[1, 2], stepped.key[1, 2]) and np.array_equal(after.key[0], stepped.key[0])
