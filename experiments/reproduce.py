@@ -1,6 +1,6 @@
 """Reproduce the paper's comparison: SAC, OAC and TROAC x 5 seeds on hopper, halfcheetah and ant.
 
-    python experiments/reproduce.py --steps 300000 --num-envs 16 --out runs/reproduce
+    python experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128 --out runs/reproduce
 
 One run directory per environment (all 15 agents of an environment in one program), with
 Appendix B's hyperparameters. Resumable across separate invocations: a finished environment
