@@ -98,12 +98,13 @@ def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
 
 def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):
     out, full = tmp_path / "light", tmp_path / "full"
-    # a full buffer of 2 agents x 2000 rows x 9 floats (incompressible observations): 144 kB
+    # a full buffer of 2 agents x 2000 rows x 9 floats: 144 kB raw; what tensorstore's compression
+    # leaves of it varies with the jax version's random streams (90 to over 100 kB seen)
     filled = ["--steps", "2000", "--epoch-steps", "2000", "--buffer-size", "2000"]
     assert main(["--algo", "sac,troac", *SMALL, *filled, "--no-checkpoint-buffer", "--out", str(out)]) == 0
     assert main(["--algo", "sac,troac", *SMALL, *filled, "--out", str(full)]) == 0
     size = lambda d: sum(f.stat().st_size for f in (d / "checkpoints").rglob("*") if f.is_file())
-    assert size(full) - size(out) > 100_000
+    assert size(full) - size(out) > 50_000
     returns, _ = evaluate(str(out))
     assert set(returns) == {"sac-seed0", "troac-seed0"} and all(np.isfinite(r).all() for r in returns.values())
     capsys.readouterr()
