@@ -21,7 +21,28 @@ import numpy as np
 
 # Brax's hopper settings (brax/training/agents/sac README and its published config).
 BRAX_HOPPER = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, discounting=0.997,
-                   learning_rate=6e-4, reward_scaling=30.0, min_replay_size=8192)
+                   learning_rate=6e-4, reward_scaling=30.0, min_replay_size=8192, normalize_observations=True)
+
+
+def jtroac_settings(brax: dict) -> dict:
+    """jtroac's options for the same run as Brax's settings `brax`."""
+    return dict(num_envs=brax["num_envs"], utd=brax["grad_updates_per_step"] / brax["num_envs"],
+                batch=brax["batch_size"], warmup=brax["min_replay_size"], gamma=brax["discounting"],
+                lr=brax["learning_rate"], reward_scale=brax["reward_scaling"],
+                normalize_observations=brax.get("normalize_observations", False))
+
+
+def time_steady(step, carry, *, repeats: int = 1):
+    """step(carry, key) -> carry, jitted. Returns (seconds of the first call: compilation and one
+    run; seconds of one steady call, after a second call that settles weak types: DESIGN.md)."""
+    start = time.perf_counter()
+    carry = jax.block_until_ready(step(carry, jax.random.PRNGKey(1)))
+    first_call_s = time.perf_counter() - start
+    carry = jax.block_until_ready(step(carry, jax.random.PRNGKey(2)))
+    start = time.perf_counter()
+    for i in range(repeats):
+        carry = jax.block_until_ready(step(carry, jax.random.PRNGKey(3 + i)))
+    return first_call_s, (time.perf_counter() - start) / repeats
 
 
 def install_brax_shim():
@@ -33,36 +54,48 @@ def install_brax_shim():
             lambda *a: jax.device_put(jnp.stack(a)), *xs)
 
 
-def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, auto_reset: bool = False) -> dict:
-    """Raw env steps/s with random actions in a jitted lax.scan (no learner). auto_reset: through
-    jtroac's AutoReset, whose reset runs every step under vmap (DESIGN.md asks what that costs)."""
-    from jtroac.envs import AutoReset, make_env, step_keeping_types, strip_weak_types
+RESETS = ("none", "every step", "on demand")
+
+
+def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, reset: str = "none") -> dict:
+    """Env steps/s with random actions in a jitted lax.scan (no learner). reset: "none" is the raw
+    env; "every step" is AutoReset.step under vmap (the reset computed at every step and kept
+    where an episode ended, jtroac's trainer before 2026-12-14); "on demand" is the trainer's
+    path now (jtroac.train.reset_finished: a cond, skipped on steps where no episode ended)."""
+    from jtroac.envs import AutoReset, make_env, step_keeping_types
+    from jtroac.train import reset_finished
 
     raw = make_env(env_name, physics)
-    env = AutoReset(raw, 1000) if auto_reset else raw
-    step = (lambda s, a: env.step(s, a)[0]) if auto_reset else (lambda s, a: step_keeping_types(raw, s, a))
-    state = strip_weak_types(jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch)))
+    env = AutoReset(raw, 1000)
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)[None]  # [1 agent, batch]
+    if reset == "none":
+        state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys).inner
+        one_step = jax.vmap(jax.vmap(lambda s, a: step_keeping_types(raw, s, a)))
+    elif reset == "every step":
+        state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
+        one_step = jax.vmap(jax.vmap(lambda s, a: env.step(s, a)[0]))
+    else:
+        state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
+
+        def one_step(s, a):
+            s, transition = jax.vmap(jax.vmap(env.step_without_reset))(s, a)
+            return reset_finished(env, s, transition.done)
 
     @jax.jit
     def rollout(state, key):
         def one(state, k):
-            action = jax.random.uniform(k, (batch, env.action_size), minval=-1, maxval=1)
-            return jax.vmap(step)(state, action), None
+            return one_step(state, jax.random.uniform(k, (1, batch, env.action_size), minval=-1, maxval=1)), None
         return jax.lax.scan(one, state, jax.random.split(key, steps))[0]
 
-    start = time.perf_counter()
-    state = jax.block_until_ready(rollout(state, jax.random.PRNGKey(1)))
-    compile_s = time.perf_counter() - start
-    state = jax.block_until_ready(rollout(state, jax.random.PRNGKey(2)))  # second call: see DESIGN.md
-    start = time.perf_counter()
-    jax.block_until_ready(rollout(state, jax.random.PRNGKey(3)))
-    seconds = time.perf_counter() - start
-    label = f"ceiling b{batch} {physics}" + (" with AutoReset" if auto_reset else "")
-    return {"part": label, "env_steps_per_s": batch * steps / seconds, "compile_s": compile_s}
+    first_call_s, seconds = time_steady(rollout, state)
+    label = f"ceiling b{batch} {physics}" + ("" if reset == "none" else f", reset {reset}")
+    return {"part": label, "env_steps_per_s": batch * steps / seconds, "first_call_s": first_call_s}
 
 
 def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) -> dict:
-    """Brax's own SAC trainer; steady env steps/s of its last training epoch (3 evals: 2 epochs)."""
+    """Brax's own SAC trainer for 2 * epoch_env_steps env steps (3 evals: 2 epochs); steady env
+    steps/s of its last epoch. Brax takes its prefill (min_replay_size) out of num_timesteps, so
+    each of its epochs is (2 * epoch_env_steps - min_replay_size) / 2 env steps."""
     install_brax_shim()
     from brax import envs as brax_envs
     from brax.training.agents.sac import train as sac
@@ -95,7 +128,8 @@ def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float,
             "--warmup", str(warmup), "--physics", physics, "--checkpoint-every", "0"]
     for name, value in hp.items():
         flag = "--" + name.replace("_", "-")
-        argv += [flag] if value is True else [flag, str(value)]
+        if value is not False:  # a False switch is the default: no flag
+            argv += [flag] if value is True else [flag, str(value)]
     args = cli.parse(argv)
     config, agents = cli.config(args), cli.agents(args)
     rows = train(config, agents, log=lambda line: print("  ", line, flush=True))
@@ -110,7 +144,8 @@ def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float,
 
 def explore_all_candidates(q_ub, mu, std, *, delta, alpha, max_backtracks, line_search, k_max: int):
     """The same (mean, j) as jtroac.exploration.explore, from all k_max + 1 candidates in one
-    batched critic call instead of a while_loop (the alternative issue 4 asks to measure)."""
+    batched critic call instead of a while_loop (the alternative issue 4 asks to measure).
+    k_max (static) must be at least max_backtracks (traced), as Config.k_max is."""
     from jtroac.exploration import optimistic_shift
 
     q_mu, grad = jax.value_and_grad(q_ub)(mu)
@@ -160,26 +195,21 @@ def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> li
 
             return jax.vmap(one)(obs, mu, std)
 
-        def timed(use_loop: bool) -> tuple[float, float]:
+        def ms_per_call(use_loop: bool) -> float:
             @jax.jit
-            def many(key):
+            def many(total, key):
                 def body(total, k):
-                    obs = jax.random.normal(k, (states, env.observation_size))
-                    mean, j = search(use_loop, obs)
+                    mean, j = search(use_loop, jax.random.normal(k, (states, env.observation_size)))
                     return total + mean.sum() + j.mean(), None
-                return jax.lax.scan(body, 0.0, jax.random.split(key, calls))[0]
-            jax.block_until_ready(many(jax.random.PRNGKey(1)))
-            start = time.perf_counter()
-            jax.block_until_ready(many(jax.random.PRNGKey(2)))
-            ms = (time.perf_counter() - start) / calls * 1e3
-            obs = jax.random.normal(jax.random.PRNGKey(3), (states, env.observation_size))
-            _, j = jax.jit(search, static_argnums=0)(use_loop, obs)
-            return ms, float(j.mean())
+                return jax.lax.scan(body, total, jax.random.split(key, calls))[0]
+            return time_steady(many, jnp.float32(0))[1] / calls * 1e3
 
-        loop_ms, loop_j = timed(True)
-        batched_ms, batched_j = timed(False)
-        results.append({"part": f"troac search, {states} states, K={k}, {case}", "while_loop_ms": loop_ms,
-                        "all_candidates_ms": batched_ms, "mean_j": loop_j, "same_mean_j": loop_j == batched_j})
+        obs = jax.random.normal(jax.random.PRNGKey(3), (states, env.observation_size))
+        (loop_mean, loop_j), (all_mean, all_j) = (jax.jit(search, static_argnums=0)(u, obs) for u in (True, False))
+        results.append({"part": f"troac search, {states} states, K={k}, {case}", "while_loop_ms": ms_per_call(True),
+                        "all_candidates_ms": ms_per_call(False), "mean_j": float(loop_j.mean()),
+                        "same_j_fraction": float((loop_j == all_j).mean()),
+                        "max_mean_difference": float(jnp.abs(loop_mean - all_mean).max())})
     return results
 
 
@@ -214,37 +244,35 @@ def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 10
             return jax.lax.scan(step, learner, jax.random.split(key, updates))[0]
         return jax.vmap(one_agent)(learners, buffers, hp, jax.random.split(key, agents))
 
-    start = time.perf_counter()
-    learners = jax.block_until_ready(many(learners, jax.random.PRNGKey(1)))
-    compile_s = time.perf_counter() - start
-    start = time.perf_counter()
-    jax.block_until_ready(many(learners, jax.random.PRNGKey(2)))
-    ms = (time.perf_counter() - start) / updates * 1e3
+    first_call_s, seconds = time_steady(many, learners)
+    ms = seconds / updates * 1e3
     return {"part": f"learner alone, {agents} agent(s), batch {batch}", "ms_per_update": ms,
-            "gradient_steps_per_s": agents * 1e3 / ms, "compile_s": compile_s}
+            "gradient_steps_per_s": agents * 1e3 / ms, "first_call_s": first_call_s}
 
 
 def markdown(results: list[dict]) -> str:
     rows = [r for r in results if "env_steps_per_s" in r]
-    lines = ["| part | env steps/s | grad steps/s | ratio | compile (s) | eval per epoch (s) | eval return |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| part | env steps/s | grad steps/s | ratio | compile (s) | first call or Brax's first epoch (s) "
+             "| eval per epoch (s) | eval return |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        compile_s = r.get("compile_s", r.get("first_epoch_with_compile_and_prefill_s"))
+        first = r.get("first_call_s", r.get("first_epoch_with_compile_and_prefill_s"))
         cells = [r["part"], f"{r['env_steps_per_s']:.0f}", fmt(r.get("gradient_steps_per_s"), ".0f"),
-                 f"{r['ratio']:.2f}x {r['vs']}" if "ratio" in r else "", fmt(compile_s, ".1f"), fmt(r.get("eval_s"), ".1f"),
-                 fmt(r.get("eval_return"), ".1f")]
+                 "; ".join(f"{x:.2f}x {name}" for name, x in r.get("ratios", {}).items()), fmt(r.get("compile_s"), ".1f"),
+                 fmt(first, ".1f"), fmt(r.get("eval_s"), ".1f"), fmt(r.get("eval_return"), ".1f")]
         lines.append("| " + " | ".join(cells) + " |")
     learners = [r for r in results if "ms_per_update" in r]
     if learners:
-        lines += ["", "| learner | ms per (vmapped) update | grad steps/s | compile (s) |", "|---|---|---|---|"]
+        lines += ["", "| learner | ms per (vmapped) update | grad steps/s | first call (s) |", "|---|---|---|---|"]
         for r in learners:
-            lines.append(f"| {r['part']} | {r['ms_per_update']:.3f} | {r['gradient_steps_per_s']:.0f} | {r['compile_s']:.1f} |")
+            lines.append(f"| {r['part']} | {r['ms_per_update']:.3f} | {r['gradient_steps_per_s']:.0f} | "
+                         f"{r['first_call_s']:.1f} |")
     searches = [r for r in results if "while_loop_ms" in r]
     if searches:
-        lines += ["", "| search | while_loop (ms) | all candidates (ms) | mean j | same j |", "|---|---|---|---|---|"]
+        lines += ["", "| search | while_loop (ms) | all candidates (ms) | mean j | same j | max mean difference |",
+                  "|---|---|---|---|---|---|"]
         for r in searches:
             lines.append(f"| {r['part']} | {r['while_loop_ms']:.3f} | {r['all_candidates_ms']:.3f} | "
-                         f"{r['mean_j']:.2f} | {r['same_mean_j']} |")
+                         f"{r['mean_j']:.2f} | {r['same_j_fraction']:.3f} | {r['max_mean_difference']:.1e} |")
     return "\n".join(lines)
 
 
@@ -275,16 +303,16 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
-    algos = args.algos.split(",")
-    brax_like = dict(num_envs=128, utd=0.5, batch=512, warmup=8192, gamma=0.997, lr=6e-4, reward_scale=30.0,
-                     normalize_observations=True)
-    paper = dict(num_envs=1, utd=1.0, batch=256, warmup=args.paper_epoch_steps // 2, epochs=2)
+    algos = sorted(args.algos.split(","), key=lambda a: a != "sac")  # SAC first: the others' baseline
+    brax_paper = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
+                      reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
+    paper = dict(jtroac_settings(brax_paper), epochs=2)
+    brax_like = jtroac_settings(BRAX_HOPPER)
 
-    def record(result, vs=None, scale=1.0):
-        """vs: the baseline's name (its figure times `scale`, e.g. 1 for 15 runs in sequence)."""
+    def record(result, *vs):
+        """vs: names of baselines of this run; the result gets its ratio to each."""
         result["device"] = device
-        if vs in baselines:
-            result["vs"], result["ratio"] = vs, result["env_steps_per_s"] / (scale * baselines[vs])
+        result["ratios"] = {name: result["env_steps_per_s"] / baselines[name] for name in vs if name in baselines}
         results.append(result)
         print(json.dumps(result), flush=True)
         with open(os.path.join(args.out, "bench.json"), "w") as f:
@@ -293,36 +321,34 @@ def main(argv=None):
             f.write(markdown(results) + "\n")
         return result
 
-    def baseline(name, result):
-        baselines[name] = record(result)["env_steps_per_s"]
+    def baseline(name, result, *vs):
+        baselines[name] = record(result, *vs)["env_steps_per_s"]
+
+    def jtroac_algos(label, settings, own, *vs, **extra):
+        """Each of --algos alone; SAC's figure (named `own`) is the others' baseline too."""
+        for algo in algos:
+            result = jtroac_run(args.env, algo, 1, label=label, **settings, **extra)
+            if algo == "sac":
+                baseline(own, result, *vs)
+            else:
+                record(result, *vs, own)
 
     if "paper" in parts:  # 1 env per agent, 1 gradient step per env step, batch 256
-        settings = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
-                        reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
-        baseline("brax-1", brax_sac(args.env, args.paper_epoch_steps, settings, "paper regime (1 env, 1 update/step)"))
-        for algo in algos:
-            record(jtroac_run(args.env, algo, 1, epoch_steps=args.paper_epoch_steps, label="paper regime", **paper),
-                   vs="brax-1")
+        baseline("brax-1", brax_sac(args.env, args.paper_epoch_steps, brax_paper, "paper regime (1 env, 1 update/step)"))
+        jtroac_algos("paper regime", paper, "sac-1", "brax-1", epoch_steps=args.paper_epoch_steps)
     if "sweep" in parts:
         # 15 Brax runs one after another run at one run's env steps/s: the ratio is to that.
         record(jtroac_run(args.env, "sac,oac,troac", 5, epoch_steps=args.paper_epoch_steps,
-                          label="sweep, paper regime", **paper), vs="brax-1")
+                          label="sweep, paper regime", **paper), "brax-1", "sac-1")
     if "brax" in parts:
         baseline("brax-128", brax_sac(args.env, args.epoch_steps, BRAX_HOPPER,
                                       "hopper settings (128 envs, batch 512, 64 updates)"))
-        for algo in algos:
-            result = record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps, label="brax hopper settings",
-                                       **brax_like), vs="brax-128")
-            if algo == "sac":
-                baselines["sac-128"] = result["env_steps_per_s"]
+        jtroac_algos("brax hopper settings", brax_like, "sac-128", "brax-128", epoch_steps=args.epoch_steps)
     if "fast" in parts:
-        baseline("ceiling-128-fast", ceiling(args.env, 128, "fast"))
-        for algo in algos:
-            result = record(jtroac_run(args.env, algo, 1, epoch_steps=args.epoch_steps,
-                                       label="brax settings, physics fast", physics="fast", **brax_like),
-                            vs="sac-128-fast")
-            if algo == "sac":
-                baselines["sac-128-fast"] = result["env_steps_per_s"]
+        baseline("ceiling-128", ceiling(args.env, 128, "brax"))
+        record(ceiling(args.env, 128, "fast"), "ceiling-128")
+        jtroac_algos("brax settings, physics fast", brax_like, "sac-128-fast", "sac-128", "brax-128",
+                     epoch_steps=args.epoch_steps, physics="fast")
     if "learner" in parts:
         for agents in (1, 15):
             record(learner_cost(args.env, agents))
@@ -333,7 +359,9 @@ def main(argv=None):
     if "ceiling" in parts:
         for batch in (1, 15, 128, 15 * args.sweep_envs):
             baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))
-        record(ceiling(args.env, 128, "brax", auto_reset=True), vs="ceiling-128")
+        for batch in (1, 15):
+            for reset in RESETS[1:]:
+                record(ceiling(args.env, batch, "brax", reset=reset), f"ceiling-{batch}")
     print(markdown(results))
 
 

@@ -2,22 +2,26 @@
 # Every GPU figure of docs/benchmarks.md and docs/results.md, in the order that matters most
 # if the machine goes back early. Started in the background on the GPU machine (DESIGN.md,
 # "Long runs"): setsid nohup bash experiments/gpu_session.sh /tmp/gpu > /tmp/gpu.log 2>&1 &
-# Each stage writes under $1; a stage already done (its marker exists) is skipped.
+# Each stage writes under $1 (NAME.log, NAME.rc); a stage that succeeded (NAME.done) is skipped
+# when the script runs again; the script exits non-zero if any stage failed.
 set -u
+cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 mkdir -p "$out"
 export JAX_COMPILATION_CACHE_DIR=$out/jax-cache  # identical programs (SAC vs TROAC: traced hparams) compile once
 export PYTHONUNBUFFERED=1
+failed=0
 
-stage() {  # stage NAME COMMAND...: runs once, logs to $out/NAME.log
+stage() {  # stage NAME COMMAND...
   local name=$1; shift
   [ -e "$out/$name.done" ] && return
   echo "== $(date -u +%FT%TZ) $name: $*"
   local start=$SECONDS
   "$@" > "$out/$name.log" 2>&1
   local rc=$?
+  echo $rc > "$out/$name.rc"
   echo "== $(date -u +%FT%TZ) $name: exit $rc after $((SECONDS - start)) s"
-  touch "$out/$name.done"
+  if [ $rc -eq 0 ]; then touch "$out/$name.done"; else failed=1; fi
 }
 
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$out/device.txt" 2>&1
@@ -27,13 +31,15 @@ reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 -
            --out "$out/reproduce" --no-checkpoint-buffer)
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC, jtroac one agent, 3 x 5 sweep.
 stage bench-paper python3 experiments/bench.py --parts paper,sweep --out "$out/bench-paper"
-# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there.
-stage bench-brax python3 experiments/bench.py --parts brax --algos sac,troac --out "$out/bench-brax"
+# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there, and
+# the same with physics fast (one process: the fast runs' ratios are to these).
+stage bench-brax python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
 # Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
 stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
-# Issue 4: physics fast, the learner and the search alone, the MJX ceiling.
-stage bench-more python3 experiments/bench.py --parts fast,learner,search,ceiling --algos sac,troac --out "$out/bench-more"
+# Issue 4: the learner and the search alone, the MJX ceiling and what resets cost.
+stage bench-more python3 experiments/bench.py --parts learner,search,ceiling --out "$out/bench-more"
 stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
 stage reproduce-all "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"
-echo "== all stages done"
+echo "== all stages run, failed: $failed"
+exit $failed

@@ -162,6 +162,7 @@ class AutoReset:
 
     def reset_where(self, state: EnvState, done: jax.Array) -> EnvState:
         """A fresh start (from the state's own key, which then advances) where done, else state.
-        Under vmap both are computed and a select keeps one."""
+        Under vmap both are computed and a select keeps one. (Before 2026-12-14 the key advanced
+        at every step, so runs of earlier commits start their episodes from other states.)"""
         fresh = self.reset(state.key)
         return jax.tree_util.tree_map(lambda r, x: jnp.where(done, r, x), fresh, state)
