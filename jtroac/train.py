@@ -63,8 +63,8 @@ class Trainer(NamedTuple):
 def reset_finished(env: AutoReset, env_states: EnvState, done: jax.Array) -> EnvState:
     """Fresh starts where episodes ended ([agents, num_envs]), computed only on the vector steps
     where one did. Called outside every vmap, so the cond stays a branch: inside a vmap it would
-    become a select, and the reset (an MJX forward pass) would run at every step, which costs a
-    quarter of a batch-1 hopper step (docs/benchmarks.md)."""
+    become a select, and the reset (an MJX forward pass) would run at every step: a quarter of a
+    batch-1 hopper step's throughput on a CPU (docs/benchmarks.md)."""
     return jax.lax.cond(
         done.any(), lambda s: jax.vmap(jax.vmap(env.reset_where))(s, done), lambda s: s, env_states
     )
