@@ -18,10 +18,9 @@ import shutil
 import sys
 
 import numpy as np
-import pandas as pd
 
 from jtroac import checkpoint, cli
-from jtroac.plot import group_of, plot_all
+from jtroac.plot import plot_all, read_metrics
 from jtroac.train import train
 
 
@@ -59,8 +58,7 @@ def run_env(env: str, args, deadline: float | None) -> bool:
 def summary_table(run_dir: str, device: str) -> str:
     """Per algorithm: final evaluation return (mean, std over seeds), and over the whole of
     training: boundary fraction, discontinuity cost, TROAC's fallback rate; wall-clock time."""
-    metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))
-    metrics["group"] = metrics["agent"].map(group_of)
+    metrics = read_metrics(run_dir)
     final = metrics[metrics["epoch"] == metrics["epoch"].max()]
     wall = metrics.groupby("epoch")["epoch_seconds"].first().sum() + metrics["compile_seconds"].iloc[-1]
     lines = [

@@ -37,11 +37,17 @@ class Run:
     k_max: int
 
 
+def read_metrics(run_dir: str) -> pd.DataFrame:
+    """metrics.csv, with each agent's group (its name without the seed) as a column."""
+    metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))
+    metrics["group"] = metrics["agent"].map(group_of)
+    return metrics
+
+
 def load_run(run_dir: str) -> Run:
     with open(os.path.join(run_dir, "config.json")) as f:
         manifest = json.load(f)
-    metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))
-    metrics["group"] = metrics["agent"].map(group_of)
+    metrics = read_metrics(run_dir)
     with np.load(os.path.join(run_dir, "histograms.npz")) as h:
         histograms = {k: h[k] for k in h.files}
     return Run(manifest["config"]["env"], metrics, histograms, manifest["config"]["k_max"])

@@ -16,14 +16,13 @@ from jtroac.cli import Agent
 from jtroac.config import Config, preset
 from jtroac.envs import Pendulum
 from jtroac.evaluate import evaluate
-from jtroac.train import TIMING as TIMING_COLUMNS, Diverged, main, train
+from jtroac.train import TIMING, Diverged, main, train
 
 RUN = [
     "--algo", "sac,troac", "--env", "pendulum", "--steps", "8000", "--epoch-steps", "2000", "--warmup", "500",
     "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "50", "--eval-episodes", "2",
     "--checkpoint-every", "1",
 ]
-TIMING = list(TIMING_COLUMNS)
 
 
 def cli(*args, **kwargs):
@@ -33,7 +32,7 @@ def cli(*args, **kwargs):
 
 
 def learning_metrics(run_dir):
-    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=TIMING)
+    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=list(TIMING))
 
 
 @pytest.mark.slow

@@ -449,11 +449,7 @@ def test_traced_k_does_not_recompile():
 def test_all_candidates_variant_of_the_benchmark_matches_the_while_loop():
     # experiments/bench.py times this batched variant against the while_loop: it must be the
     # same search (first strictly improving j, fallback K + 1, SAC and OAC untouched).
-    import os
-    import sys
-
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-    from bench import explore_all_candidates
+    from bench import explore_all_candidates  # experiments/ is on the path: conftest.py
 
     n, a, k_max = 256, 3, 10
     rng = np.random.default_rng(1)

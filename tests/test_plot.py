@@ -1,7 +1,6 @@
 """Figures from run directories, and the reproduction script's resumable flow and table."""
 
 import os
-import sys
 
 import numpy as np
 import pytest
@@ -9,8 +8,7 @@ import pytest
 from jtroac.plot import action_density, group_of, load_run, main as plot_main
 from jtroac.train import main as train_main
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import reproduce  # noqa: E402
+import reproduce  # experiments/ is on the path: conftest.py
 
 TINY = ["--warmup", "100", "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2"]
 

@@ -27,9 +27,8 @@ def test_four_devices_train_the_same_agents_as_one(tmp_path):
     assert four.returncode == 0, out_four
     assert one.returncode == 0, out_one
     assert "on 4 device(s)" in out_four and "on 1 device(s)" in out_one
-    timing = list(TIMING)
-    a = pd.read_csv(tmp_path / "four" / "metrics.csv").drop(columns=timing)
-    b = pd.read_csv(tmp_path / "one" / "metrics.csv").drop(columns=timing)
+    a = pd.read_csv(tmp_path / "four" / "metrics.csv").drop(columns=list(TIMING))
+    b = pd.read_csv(tmp_path / "one" / "metrics.csv").drop(columns=list(TIMING))
     pd.testing.assert_frame_equal(a, b, rtol=1e-4, atol=1e-4)
 
 
