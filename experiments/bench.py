@@ -116,12 +116,10 @@ def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) ->
             "eval_return": last.get("eval/episode_reward")}
 
 
-def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float, batch: int, epoch_steps: int,
-               warmup: int, label: str, physics: str = "brax", epochs: int = 3, **hp) -> dict:
-    """jtroac's trainer; env steps/s (all agents) over the epochs after the first, training only
-    (evaluation is timed apart, as Brax's training/sps leaves it out)."""
+def jtroac_args(env_name: str, algos: str, seeds: int, num_envs: int, utd: float, batch: int, epoch_steps: int,
+                warmup: int, physics: str = "brax", epochs: int = 3, **hp):
+    """jtroac's parsed options for these settings: (config, agents)."""
     from jtroac import cli
-    from jtroac.train import train
 
     argv = ["--algo", algos, "--seeds", str(seeds), "--env", env_name, "--num-envs", str(num_envs), "--utd", str(utd),
             "--batch-size", str(batch), "--epoch-steps", str(epoch_steps), "--steps", str(epochs * epoch_steps),
@@ -131,15 +129,62 @@ def jtroac_run(env_name: str, algos: str, seeds: int, num_envs: int, utd: float,
         if value is not False:  # a False switch is the default: no flag
             argv += [flag] if value is True else [flag, str(value)]
     args = cli.parse(argv)
-    config, agents = cli.config(args), cli.agents(args)
+    return cli.config(args), cli.agents(args)
+
+
+def jtroac_run(env_name: str, algos: str, seeds: int, label: str, **settings) -> dict:
+    """jtroac's trainer; env steps/s (all agents) over the epochs after the first, training only
+    (evaluation is timed apart, as Brax's training/sps leaves it out)."""
+    from jtroac.train import train
+
+    config, agents = jtroac_args(env_name, algos, seeds, **settings)
     rows = train(config, agents, log=lambda line: print("  ", line, flush=True))
     steady = [r for r in rows if r["epoch"] > 0 and r["agent"] == rows[0]["agent"]]
     seconds = np.mean([r["train_seconds"] for r in steady])
     updates = np.mean([r["gradient_steps"] for r in steady])
-    return {"part": f"jtroac {algos} x{seeds} {label}", "env_steps_per_s": len(agents) * epoch_steps / seconds,
+    return {"part": f"jtroac {algos} x{seeds} {label}", "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
             "gradient_steps_per_s": len(agents) * updates / seconds, "compile_s": rows[0]["compile_seconds"],
             "eval_s": float(np.mean([r["eval_seconds"] for r in steady])),
             "eval_return": float(np.mean([r["eval_return"] for r in rows if r["epoch"] == rows[-1]["epoch"]]))}
+
+
+def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: str, top: int = 12, **settings) -> dict:
+    """One steady training epoch (the second: the first holds the warm-up) under jax.profiler,
+    summarised from the trace: GPU kernels per env step, the time the device is busy, and the
+    kernels that take the most time. Without device events in the trace (no CUPTI), only the
+    epoch's wall time is reported."""
+    from jax.profiler import ProfileData
+
+    from jtroac.train import prepare
+
+    config, agents = jtroac_args(env_name, algos, seeds, **{**settings, "epochs": 2})
+    prepared = prepare(config, agents)
+    states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
+    start = time.perf_counter()
+    with jax.profiler.trace(trace_dir):
+        states = jax.block_until_ready(prepared.train_steps(states, prepared.hparams, jnp.int32(config.steps_per_epoch)))
+    wall_s = time.perf_counter() - start
+    env_steps = config.epoch_steps  # per agent; the kernels serve all agents at once
+    result = {"part": f"profile jtroac {algos} x{seeds} {label}", "wall_s": wall_s, "env_steps_per_agent": env_steps}
+    kernels = {}
+    paths = [os.path.join(d, f) for d, _, files in os.walk(trace_dir) for f in files if f.endswith(".xplane.pb")]
+    for plane in ProfileData.from_file(sorted(paths)[-1]).planes:
+        if not plane.name.startswith("/device:GPU"):
+            continue
+        for line in plane.lines:
+            if not line.name.startswith("Stream"):  # the streams hold the kernels; other lines summarise them
+                continue
+            for event in line.events:
+                count, ns = kernels.get(event.name, (0, 0.0))
+                kernels[event.name] = (count + 1, ns + event.duration_ns)
+    if kernels:
+        launches = sum(c for c, _ in kernels.values())
+        busy_s = sum(ns for _, ns in kernels.values()) / 1e9
+        result.update(kernels_per_env_step=launches / env_steps, device_busy_fraction=busy_s / wall_s,
+                      mean_kernel_us=busy_s / launches * 1e6,
+                      top_kernels=[{"name": name[:80], "count": c, "share": ns / 1e9 / busy_s}
+                                   for name, (c, ns) in sorted(kernels.items(), key=lambda kv: -kv[1][1])[:top]])
+    return result
 
 
 def explore_all_candidates(q_ub, mu, std, *, delta, alpha, max_backtracks, line_search, k_max: int):
@@ -252,7 +297,7 @@ def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 10
 
 def markdown(results: list[dict]) -> str:
     rows = [r for r in results if "env_steps_per_s" in r]
-    lines = ["| part | env steps/s | grad steps/s | ratio | compile (s) | first call or Brax's first epoch (s) "
+    lines = [] if not rows else ["| part | env steps/s | grad steps/s | ratio | compile (s) | first call or Brax's first epoch (s) "
              "| eval per epoch (s) | eval return |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         first = r.get("first_call_s", r.get("first_epoch_with_compile_and_prefill_s"))
@@ -273,6 +318,15 @@ def markdown(results: list[dict]) -> str:
         for r in searches:
             lines.append(f"| {r['part']} | {r['while_loop_ms']:.3f} | {r['all_candidates_ms']:.3f} | "
                          f"{r['mean_j']:.2f} | {r['same_j_fraction']:.3f} | {r['max_mean_difference']:.1e} |")
+    for r in (r for r in results if "wall_s" in r):
+        lines += ["", f"{r['part']}: one epoch of {r['env_steps_per_agent']} env steps per agent in {r['wall_s']:.2f} s"]
+        if "top_kernels" in r:
+            lines[-1] += (f"; {r['kernels_per_env_step']:.0f} GPU kernels per env step, {r['mean_kernel_us']:.1f} us "
+                          f"each on average, device busy {100 * r['device_busy_fraction']:.0f} % of the wall time")
+            lines += ["", "| kernel | launches | share of kernel time |", "|---|---|---|"]
+            lines += [f"| `{k['name']}` | {k['count']} | {100 * k['share']:.1f} % |" for k in r["top_kernels"]]
+        else:
+            lines[-1] += " (the trace holds no GPU kernel events)"
     return "\n".join(lines)
 
 
@@ -280,7 +334,7 @@ def fmt(value, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
-PARTS = ("paper", "sweep", "brax", "fast", "learner", "search", "ceiling")
+PARTS = ("paper", "sweep", "brax", "fast", "learner", "search", "ceiling", "profile")
 
 
 def main(argv=None):
@@ -362,6 +416,12 @@ def main(argv=None):
         for batch in (1, 15):
             for reset in RESETS[1:]:
                 record(ceiling(args.env, batch, "brax", reset=reset), f"ceiling-{batch}")
+    if "profile" in parts:  # where the time of a step goes: the paper's regime and Brax's settings
+        # 200 steps of batch 1 make a trace of some 10^5 kernels: enough, and small
+        record(profile_run(args.env, "troac", 1, "paper regime", os.path.join(args.out, "trace-paper"),
+                           epoch_steps=200, **dict(paper, warmup=100)))
+        record(profile_run(args.env, "troac", 1, "brax hopper settings", os.path.join(args.out, "trace-brax"),
+                           epoch_steps=args.epoch_steps, **brax_like))
     print(markdown(results))
 
 

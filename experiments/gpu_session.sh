@@ -6,7 +6,7 @@
 #     .whl/*.whl || exit; export PYTHONPATH=/tmp/site:/tmp/repo; rm -rf /tmp/repo; mkdir /tmp/repo;
 #   cp -r jtroac experiments /tmp/repo/; setsid nohup bash /tmp/repo/experiments/gpu_session.sh /tmp/gpu \
 #     > /tmp/gpu.log 2>&1 < /dev/null & sleep 540; tar czf $OUT/gpu.tgz --exclude=checkpoints \
-#     --exclude=jax-cache -C /tmp gpu gpu.log
+#     --exclude=jax-cache --exclude='trace-*' -C /tmp gpu gpu.log
 # then calls of `sleep N; tar ...` at once after each other (the machine goes back after 30 s
 # idle), N sized to the device time left, so that the last one ends before it runs out.
 # Each stage writes under $1 (NAME.log, NAME.rc); a stage that succeeded (NAME.done) is skipped
@@ -44,8 +44,9 @@ stage bench-paper python3 experiments/bench.py --parts paper,sweep --algos sac,t
 stage bench-brax python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
 # Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
 stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
-# Issue 4: the learner and the search alone, the MJX ceiling and what resets cost.
-stage bench-more python3 experiments/bench.py --parts learner,search,ceiling --out "$out/bench-more"
+# Issue 4: the learner and the search alone, the MJX ceiling and what resets cost, and a profile
+# of a training epoch (its traces stay on the machine: too large to bring back).
+stage bench-more python3 experiments/bench.py --parts learner,search,ceiling,profile --out "$out/bench-more"
 stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
 stage reproduce-all "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"

@@ -244,6 +244,49 @@ def check_finite(agents, epoch: int, summaries: dict):
             raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}")
 
 
+class Prepared(NamedTuple):
+    """All agents' initial state and the two compiled programs of an epoch (see prepare)."""
+
+    trainer: Trainer
+    states: AgentState  # [agents, ...], sharded over the devices
+    hparams: HParams  # [agents], sharded likewise
+    train_steps: Callable  # (states, hparams, first_vector_step) -> states; donates states
+    finish_epoch: Callable  # states -> (states, summaries); donates states
+    compile_seconds: float
+    num_devices: int
+
+
+def prepare(config: Config, agents, env=None) -> Prepared:
+    """Initialises every agent and compiles training and evaluation apart, so that their times
+    are reported apart (Brax's training/sps excludes evaluation too); one host sync between them
+    per epoch. The programs depend only on the states' shapes and shardings, so a checkpoint can
+    replace `states` afterwards."""
+    from jtroac.sharding import agent_sharding, put
+
+    largest_k = max(int(a.hparams.as_arrays().max_backtracks) for a in agents)
+    if largest_k > config.k_max:
+        raise ValueError(f"an agent's K ({largest_k}) exceeds config.k_max ({config.k_max}): the j histogram needs k_max >= K")
+    trainer = make_train(config, env)
+    keys, hparams = stack_agents(agents)
+    sharding = agent_sharding(len(agents))
+    keys, hparams = put(keys, sharding), put(hparams, sharding)
+    states = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(keys, hparams)
+    start = time.perf_counter()
+    # Pinned shardings: the epoch's outputs come back sharded as its inputs, so the compiled
+    # program takes them again (XLA would otherwise be free to choose other layouts).
+    replicated = NamedSharding(sharding.mesh, PartitionSpec())
+    steps_fn = jax.jit(
+        trainer.train_steps,
+        donate_argnums=0,
+        in_shardings=(sharding, sharding, replicated),
+        out_shardings=sharding,
+    ).lower(states, hparams, jnp.int32(0)).compile()
+    finish_fn = jax.jit(
+        trainer.finish_epoch, donate_argnums=0, in_shardings=(sharding,), out_shardings=(sharding, sharding)
+    ).lower(states).compile()
+    return Prepared(trainer, states, hparams, steps_fn, finish_fn, time.perf_counter() - start, len(sharding.mesh.devices))
+
+
 def train(
     config: Config,
     agents,
@@ -266,19 +309,11 @@ def train(
     started = time.perf_counter()
     from jtroac import checkpoint
     from jtroac.rundir import RunWriter
-    from jtroac.sharding import agent_sharding, gather, put
+    from jtroac.sharding import gather
 
-    largest_k = max(int(a.hparams.as_arrays().max_backtracks) for a in agents)
-    if largest_k > config.k_max:
-        raise ValueError(f"an agent's K ({largest_k}) exceeds config.k_max ({config.k_max}): the j histogram needs k_max >= K")
-    trainer = make_train(config, env)
-    keys, hparams = stack_agents(agents)
-    sharding = agent_sharding(len(agents))
-    keys, hparams = put(keys, sharding), put(hparams, sharding)
-    states = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(keys, hparams)
     mngr = checkpoint.manager(run_dir) if run_dir and (checkpoint_every or resume or time_limit_s) else None
     start_epoch = 0
-    if resume:
+    if resume:  # checked before the minute of compilation
         start_epoch = checkpoint.latest(mngr)
         if start_epoch is None:
             raise ResumeError(f"--resume {run_dir}: no complete checkpoint in {checkpoint.directory(run_dir)}")
@@ -287,27 +322,14 @@ def train(
                 f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
                 "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
             )
+    prepared = prepare(config, agents, env)
+    states, hparams = prepared.states, prepared.hparams
+    if resume:
         states = checkpoint.restore_state(mngr, start_epoch, states)
         log(f"resumed from the checkpoint after epoch {start_epoch}")
     writer = RunWriter(run_dir, config, agents, extra, resume_epoch=start_epoch if resume else None) if run_dir else None
-
-    start = time.perf_counter()
-    # Pinned shardings: the epoch's outputs come back sharded as its inputs, so the compiled
-    # program takes them again (XLA would otherwise be free to choose other layouts).
-    replicated = NamedSharding(sharding.mesh, PartitionSpec())
-    # Training and evaluation are compiled apart so that their times are reported apart
-    # (Brax's training/sps excludes evaluation too); one host sync between them per epoch.
-    steps_fn = jax.jit(
-        trainer.train_steps,
-        donate_argnums=0,
-        in_shardings=(sharding, sharding, replicated),
-        out_shardings=sharding,
-    ).lower(states, hparams, jnp.int32(0)).compile()
-    finish_fn = jax.jit(
-        trainer.finish_epoch, donate_argnums=0, in_shardings=(sharding,), out_shardings=(sharding, sharding)
-    ).lower(states).compile()
-    compile_s = time.perf_counter() - start
-    log(f"compiled {len(agents)} agent(s) on {len(sharding.mesh.devices)} device(s) in {compile_s:.1f} s")
+    steps_fn, finish_fn, compile_s = prepared.train_steps, prepared.finish_epoch, prepared.compile_seconds
+    log(f"compiled {len(agents)} agent(s) on {prepared.num_devices} device(s) in {compile_s:.1f} s")
     rows = []
     num_epochs = config.num_epochs
     for epoch in range(start_epoch, num_epochs):
