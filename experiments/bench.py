@@ -150,7 +150,7 @@ def jtroac_run(env_name: str, algos: str, seeds: int, label: str, **settings) ->
 
 def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: str, top: int = 12, **settings) -> dict:
     """One steady training epoch (the second: the first holds the warm-up) under jax.profiler,
-    summarised from the trace: GPU kernels per env step, the time the device is busy, and the
+    summarised from the trace: GPU kernels per vector step, the time the device is busy, and the
     kernels that take the most time. Without device events in the trace (no CUPTI), only the
     epoch's wall time is reported."""
     from jax.profiler import ProfileData
@@ -164,11 +164,21 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     with jax.profiler.trace(trace_dir):
         states = jax.block_until_ready(prepared.train_steps(states, prepared.hparams, jnp.int32(config.steps_per_epoch)))
     wall_s = time.perf_counter() - start
-    env_steps = config.epoch_steps  # per agent; the kernels serve all agents at once
-    result = {"part": f"profile jtroac {algos} x{seeds} {label}", "wall_s": wall_s, "env_steps_per_agent": env_steps}
-    kernels = {}
+    # a vector step: num_envs env steps of every agent and their gradient steps, one scan iteration
+    vector_steps = config.steps_per_epoch
+    result = {"part": f"profile jtroac {algos} x{seeds} {label}", "wall_s": wall_s, "vector_steps": vector_steps,
+              "env_steps_per_agent": config.epoch_steps}
     paths = [os.path.join(d, f) for d, _, files in os.walk(trace_dir) for f in files if f.endswith(".xplane.pb")]
-    for plane in ProfileData.from_file(sorted(paths)[-1]).planes:
+    result.update(kernel_summary(ProfileData.from_file(sorted(paths)[-1]), wall_s, vector_steps, top))
+    return result
+
+
+def kernel_summary(profile, wall_s: float, vector_steps: int, top: int = 12) -> dict:
+    """From a jax.profiler trace (ProfileData): GPU kernels per vector step, their mean length, the
+    fraction of the wall time the device was busy (kernels on several streams may overlap, so
+    this is an upper bound) and the `top` kernels by time. Empty without GPU kernel events."""
+    kernels = {}
+    for plane in profile.planes:
         if not plane.name.startswith("/device:GPU"):
             continue
         for line in plane.lines:
@@ -177,14 +187,14 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
             for event in line.events:
                 count, ns = kernels.get(event.name, (0, 0.0))
                 kernels[event.name] = (count + 1, ns + event.duration_ns)
-    if kernels:
-        launches = sum(c for c, _ in kernels.values())
-        busy_s = sum(ns for _, ns in kernels.values()) / 1e9
-        result.update(kernels_per_env_step=launches / env_steps, device_busy_fraction=busy_s / wall_s,
-                      mean_kernel_us=busy_s / launches * 1e6,
-                      top_kernels=[{"name": name[:80], "count": c, "share": ns / 1e9 / busy_s}
-                                   for name, (c, ns) in sorted(kernels.items(), key=lambda kv: -kv[1][1])[:top]])
-    return result
+    if not kernels:
+        return {}
+    launches = sum(c for c, _ in kernels.values())
+    busy_s = sum(ns for _, ns in kernels.values()) / 1e9
+    return {"kernels_per_vector_step": launches / vector_steps, "device_busy_fraction": busy_s / wall_s,
+            "mean_kernel_us": busy_s / launches * 1e6,
+            "top_kernels": [{"name": name[:80], "count": c, "share": ns / 1e9 / busy_s}
+                            for name, (c, ns) in sorted(kernels.items(), key=lambda kv: -kv[1][1])[:top]]}
 
 
 def explore_all_candidates(q_ub, mu, std, *, delta, alpha, max_backtracks, line_search, k_max: int):
@@ -319,9 +329,10 @@ def markdown(results: list[dict]) -> str:
             lines.append(f"| {r['part']} | {r['while_loop_ms']:.3f} | {r['all_candidates_ms']:.3f} | "
                          f"{r['mean_j']:.2f} | {r['same_j_fraction']:.3f} | {r['max_mean_difference']:.1e} |")
     for r in (r for r in results if "wall_s" in r):
-        lines += ["", f"{r['part']}: one epoch of {r['env_steps_per_agent']} env steps per agent in {r['wall_s']:.2f} s"]
+        lines += ["", f"{r['part']}: one epoch of {r['vector_steps']} vector steps ({r['env_steps_per_agent']} env "
+                  f"steps per agent) in {r['wall_s']:.2f} s"]
         if "top_kernels" in r:
-            lines[-1] += (f"; {r['kernels_per_env_step']:.0f} GPU kernels per env step, {r['mean_kernel_us']:.1f} us "
+            lines[-1] += (f"; {r['kernels_per_vector_step']:.0f} GPU kernels per vector step, {r['mean_kernel_us']:.1f} us "
                           f"each on average, device busy {100 * r['device_busy_fraction']:.0f} % of the wall time")
             lines += ["", "| kernel | launches | share of kernel time |", "|---|---|---|"]
             lines += [f"| `{k['name']}` | {k['count']} | {100 * k['share']:.1f} % |" for k in r["top_kernels"]]
