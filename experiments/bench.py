@@ -1,6 +1,6 @@
 """Side-by-side throughput on one GPU: raw MJX, Brax's SAC trainer, and jtroac at the same settings.
 
-    python experiments/bench.py --parts paper,sweep,brax,fast,learner,search,ceiling --out DIR
+    python experiments/bench.py --parts paper,sweep,brax,fast,learner,search,ceiling,profile --out DIR
 
 Writes DIR/bench.json and DIR/bench.md. Every figure is steady state (after compilation and,
 for Brax, after prefill); compile times are reported apart. Brax's SAC trainer calls
@@ -158,23 +158,27 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     from jtroac.train import prepare
 
     config, agents = jtroac_args(env_name, algos, seeds, **{**settings, "epochs": 2})
+    if config.warmup > config.epoch_steps:
+        raise ValueError(f"profile: warm-up ({config.warmup}) must end within the first epoch ({config.epoch_steps})")
     prepared = prepare(config, agents)
     states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
-    start = time.perf_counter()
-    with jax.profiler.trace(trace_dir):
+    with jax.profiler.trace(trace_dir):  # timed inside: starting and writing the trace take seconds
+        start = time.perf_counter()
         states = jax.block_until_ready(prepared.train_steps(states, prepared.hparams, jnp.int32(config.steps_per_epoch)))
-    wall_s = time.perf_counter() - start
+        wall_s = time.perf_counter() - start
     # a vector step: num_envs env steps of every agent and their gradient steps, one scan iteration
     vector_steps = config.steps_per_epoch
     result = {"part": f"profile jtroac {algos} x{seeds} {label}", "wall_s": wall_s, "vector_steps": vector_steps,
               "env_steps_per_agent": config.epoch_steps}
     paths = [os.path.join(d, f) for d, _, files in os.walk(trace_dir) for f in files if f.endswith(".xplane.pb")]
-    result.update(kernel_summary(ProfileData.from_file(sorted(paths)[-1]), wall_s, vector_steps, top))
+    if paths:
+        result.update(kernel_summary(ProfileData.from_file(sorted(paths)[-1]), wall_s, vector_steps, top))
     return result
 
 
 def kernel_summary(profile, wall_s: float, vector_steps: int, top: int = 12) -> dict:
-    """From a jax.profiler trace (ProfileData): GPU kernels per vector step, their mean length, the
+    """From a jax.profiler trace (ProfileData): GPU kernels (with copies: the streams' events) per
+    vector step, their mean length, the
     fraction of the wall time the device was busy (kernels on several streams may overlap, so
     this is an upper bound) and the `top` kernels by time. Empty without GPU kernel events."""
     kernels = {}
@@ -338,7 +342,7 @@ def markdown(results: list[dict]) -> str:
             lines += [f"| `{k['name']}` | {k['count']} | {100 * k['share']:.1f} % |" for k in r["top_kernels"]]
         else:
             lines[-1] += " (the trace holds no GPU kernel events)"
-    return "\n".join(lines)
+    return "\n".join(lines).lstrip("\n")
 
 
 def fmt(value, spec: str) -> str:
@@ -428,11 +432,12 @@ def main(argv=None):
             for reset in RESETS[1:]:
                 record(ceiling(args.env, batch, "brax", reset=reset), f"ceiling-{batch}")
     if "profile" in parts:  # where the time of a step goes: the paper's regime and Brax's settings
-        # 200 steps of batch 1 make a trace of some 10^5 kernels: enough, and small
+        # 300 steps of batch 1 make a trace of some 10^5 kernels: enough, and small. A full-size
+        # replay buffer, so that sampling costs what it costs in a real run.
         record(profile_run(args.env, "troac", 1, "paper regime", os.path.join(args.out, "trace-paper"),
-                           epoch_steps=200, **dict(paper, warmup=100)))
+                           epoch_steps=300, buffer_size=1_000_000, **dict(paper, warmup=256)))
         record(profile_run(args.env, "troac", 1, "brax hopper settings", os.path.join(args.out, "trace-brax"),
-                           epoch_steps=args.epoch_steps, **brax_like))
+                           epoch_steps=args.epoch_steps, buffer_size=1_000_000, **brax_like))
     print(markdown(results))
 
 

@@ -10,10 +10,17 @@
 # then calls of `sleep N; tar ...` at once after each other (the machine goes back after 30 s
 # idle), N sized to the device time left, so that the last one ends before it runs out.
 # Each stage writes under $1 (NAME.log, NAME.rc); a stage that succeeded (NAME.done) is skipped
-# when the script runs again; the script exits non-zero if any stage failed.
+# when the script runs again; the script exits non-zero if any stage failed. Stage names after $1
+# run only those (in the script's order), for a lease too short for all:
+#   bash experiments/gpu_session.sh /tmp/gpu bench-paper reproduce-hopper
 set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
+only=" ${*:2} "  # the stages asked for; blank: all
+stages=" bench-paper bench-brax reproduce-hopper bench-more reproduce-halfcheetah reproduce-ant reproduce-all "
+for name in "${@:2}"; do
+  [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
+done
 mkdir -p "$out"
 export JAX_COMPILATION_CACHE_DIR=$out/jax-cache  # identical programs (SAC vs TROAC: traced hparams) compile once
 export PYTHONUNBUFFERED=1
@@ -22,6 +29,7 @@ failed=0
 stage() {  # stage NAME COMMAND...
   local name=$1; shift
   [ -e "$out/$name.done" ] && return
+  [ "$only" != "  " ] && [[ "$only" != *" $name "* ]] && return
   echo "== $(date -u +%FT%TZ) $name: $*"
   local start=$SECONDS
   "$@" > "$out/$name.log" 2>&1

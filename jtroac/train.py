@@ -324,6 +324,9 @@ def train(
             )
     prepared = prepare(config, agents, env)
     states, hparams = prepared.states, prepared.hparams
+    # states is now the only reference to the initial state: the first epoch donates it, and a
+    # resume below drops it (two full states with their replay buffers may not fit).
+    prepared = prepared._replace(states=None)
     if resume:
         states = checkpoint.restore_state(mngr, start_epoch, states)
         log(f"resumed from the checkpoint after epoch {start_epoch}")

@@ -1,8 +1,10 @@
-"""Every MJX environment trains past warm-up with SAC, OAC and TROAC (three vmapped agents).
+"""MJX environments train past warm-up with SAC, OAC and TROAC (three vmapped agents).
 
-MJX compiles slowly on a CPU (about a minute per environment), so each environment runs as
-one CLI process, all started together, with XLA's CPU backend optimisations lowered: that
-cuts compile time, and these runs are 40 steps long.
+MJX compiles slowly on a CPU (one to two minutes of CPU per environment), so each environment
+runs as one CLI process, all started together, with XLA's CPU backend optimisations lowered:
+that cuts compile time, and these runs are 40 steps long. The default suite runs the paper's
+three environments (hopper, halfcheetah, ant), which keeps it under 10 minutes on two cores;
+JTROAC_TEST_ALL_MJX=1 adds walker2d and humanoid (about two minutes more).
 """
 
 import os
@@ -15,6 +17,9 @@ import pytest
 
 from jtroac.envs import MJX_ENVS
 
+PAPER_ENVS = ("hopper", "halfcheetah", "ant")
+SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else PAPER_ENVS
+
 FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 STEPS, WARMUP = 40, 20
 
@@ -25,7 +30,7 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("mjx")
     env_vars = {**os.environ, "XLA_FLAGS": FAST_COMPILE, "PYTHONUNBUFFERED": "1"}
     started = {}
-    for name in MJX_ENVS:
+    for name in SMOKE_ENVS:
         out = root / name
         cmd = [
             sys.executable, "-m", "jtroac.train", "--algo", "sac,oac,troac", "--env", name,
@@ -42,7 +47,7 @@ def runs(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", MJX_ENVS)
+@pytest.mark.parametrize("name", SMOKE_ENVS)
 def test_mjx_env_trains_past_warmup_with_each_algorithm(runs, name):
     process, out, log = runs[name]
     code = process.wait(timeout=900)
