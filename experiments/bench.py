@@ -151,8 +151,8 @@ def jtroac_run(env_name: str, algos: str, seeds: int, label: str, **settings) ->
 def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: str, top: int = 12, **settings) -> dict:
     """One steady training epoch (the second: the first holds the warm-up) under jax.profiler,
     summarised from the trace: GPU kernels per vector step, the time the device is busy, and the
-    kernels that take the most time. Without device events in the trace (no CUPTI), only the
-    epoch's wall time is reported."""
+    kernels that take the most time. Without device events in the trace (no CUPTI, or a CPU),
+    only the epoch's wall time is reported."""
     from jax.profiler import ProfileData
 
     from jtroac.train import prepare
@@ -178,9 +178,9 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
 
 def kernel_summary(profile, wall_s: float, vector_steps: int, top: int = 12) -> dict:
     """From a jax.profiler trace (ProfileData): GPU kernels (with copies: the streams' events) per
-    vector step, their mean length, the
-    fraction of the wall time the device was busy (kernels on several streams may overlap, so
-    this is an upper bound) and the `top` kernels by time. Empty without GPU kernel events."""
+    vector step, their mean length, the fraction of the wall time the device was busy (kernels on
+    several streams may overlap, so this is an upper bound) and the `top` kernels by time. Empty
+    without GPU kernel events."""
     kernels = {}
     for plane in profile.planes:
         if not plane.name.startswith("/device:GPU"):

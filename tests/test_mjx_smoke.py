@@ -2,9 +2,10 @@
 
 MJX compiles slowly on a CPU (one to two minutes of CPU per environment), so each environment
 runs as one CLI process, all started together, with XLA's CPU backend optimisations lowered:
-that cuts compile time, and these runs are 40 steps long. The default suite runs the paper's
-three environments (hopper, halfcheetah, ant), which keeps it under 10 minutes on two cores;
-JTROAC_TEST_ALL_MJX=1 adds walker2d and humanoid (about two minutes more).
+that cuts compile time, and these runs are 40 steps long. The default suite runs hopper and ant
+(the paper's first environment and its one with the most contacts and action dimensions), one
+process per core, which keeps the suite under 10 minutes on two cores; JTROAC_TEST_ALL_MJX=1
+adds halfcheetah, walker2d and humanoid (about three minutes more).
 """
 
 import os
@@ -17,8 +18,7 @@ import pytest
 
 from jtroac.envs import MJX_ENVS
 
-PAPER_ENVS = ("hopper", "halfcheetah", "ant")
-SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else PAPER_ENVS
+SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else ("hopper", "ant")
 
 FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 STEPS, WARMUP = 40, 20
