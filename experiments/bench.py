@@ -160,7 +160,7 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     config, agents = jtroac_args(env_name, algos, seeds, **{**settings, "epochs": 2})
     if config.warmup > config.epoch_steps:
         raise ValueError(f"profile: warm-up ({config.warmup}) must end within the first epoch ({config.epoch_steps})")
-    prepared = prepare(config, agents)
+    prepared = prepare(config, agents, evaluation=False)  # no evaluation: a compile less of the MJX rollout
     states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
     with jax.profiler.trace(trace_dir):  # timed inside: starting and writing the trace take seconds
         start = time.perf_counter()

@@ -247,20 +247,20 @@ def check_finite(agents, epoch: int, summaries: dict):
 class Prepared(NamedTuple):
     """All agents' initial state and the two compiled programs of an epoch (see prepare)."""
 
-    trainer: Trainer
     states: AgentState  # [agents, ...], sharded over the devices
     hparams: HParams  # [agents], sharded likewise
     train_steps: Callable  # (states, hparams, first_vector_step) -> states; donates states
-    finish_epoch: Callable  # states -> (states, summaries); donates states
+    finish_epoch: Callable | None  # states -> (states, summaries); donates states. None: not asked for
     compile_seconds: float
     num_devices: int
 
 
-def prepare(config: Config, agents, env=None) -> Prepared:
+def prepare(config: Config, agents, env=None, evaluation: bool = True) -> Prepared:
     """Initialises every agent and compiles training and evaluation apart, so that their times
     are reported apart (Brax's training/sps excludes evaluation too); one host sync between them
     per epoch. The programs depend only on the states' shapes and shardings, so a checkpoint can
-    replace `states` afterwards."""
+    replace `states` afterwards. evaluation=False skips compiling finish_epoch (for timing the
+    training steps alone)."""
     from jtroac.sharding import agent_sharding, put
 
     largest_k = max(int(a.hparams.as_arrays().max_backtracks) for a in agents)
@@ -281,10 +281,12 @@ def prepare(config: Config, agents, env=None) -> Prepared:
         in_shardings=(sharding, sharding, replicated),
         out_shardings=sharding,
     ).lower(states, hparams, jnp.int32(0)).compile()
-    finish_fn = jax.jit(
-        trainer.finish_epoch, donate_argnums=0, in_shardings=(sharding,), out_shardings=(sharding, sharding)
-    ).lower(states).compile()
-    return Prepared(trainer, states, hparams, steps_fn, finish_fn, time.perf_counter() - start, len(sharding.mesh.devices))
+    finish_fn = None
+    if evaluation:
+        finish_fn = jax.jit(
+            trainer.finish_epoch, donate_argnums=0, in_shardings=(sharding,), out_shardings=(sharding, sharding)
+        ).lower(states).compile()
+    return Prepared(states, hparams, steps_fn, finish_fn, time.perf_counter() - start, len(sharding.mesh.devices))
 
 
 def train(
