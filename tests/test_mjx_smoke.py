@@ -1,8 +1,9 @@
 """MJX environments train past warm-up with SAC, OAC and TROAC (three vmapped agents).
 
 MJX compiles slowly on a CPU (one to two minutes of CPU per environment), so each environment
-runs as one CLI process, all started together, with XLA's CPU backend optimisations lowered:
-that cuts compile time, and these runs are 40 steps long. The default suite runs hopper and ant
+runs as one CLI process, with XLA's CPU backend optimisations lowered: that cuts compile time,
+and these runs are 40 steps long. tests/conftest.py starts the processes when the session
+starts and runs these tests last, so the compiles overlap the rest of the suite. The default suite runs hopper and ant
 (the paper's first environment and its one with the most contacts and action dimensions), one
 process per core, which keeps the suite under 10 minutes on two cores; JTROAC_TEST_ALL_MJX=1
 adds halfcheetah, walker2d and humanoid (about three minutes more).
@@ -24,10 +25,8 @@ FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_
 STEPS, WARMUP = 40, 20
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """Starts one training process per MJX environment; yields {env: (process, run dir)}."""
-    root = tmp_path_factory.mktemp("mjx")
+def start_runs(root):
+    """Starts one training process per MJX environment; returns {env: (process, run dir, log)}."""
     env_vars = {**os.environ, "XLA_FLAGS": FAST_COMPILE, "PYTHONUNBUFFERED": "1"}
     started = {}
     for name in SMOKE_ENVS:
@@ -40,16 +39,13 @@ def runs(tmp_path_factory):
         ]
         log = open(root / f"{name}.log", "w")
         started[name] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env_vars), out, log)
-    yield started
-    for process, _, log in started.values():
-        process.kill()
-        log.close()
+    return started
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SMOKE_ENVS)
-def test_mjx_env_trains_past_warmup_with_each_algorithm(runs, name):
-    process, out, log = runs[name]
+def test_mjx_env_trains_past_warmup_with_each_algorithm(mjx_smoke_runs, name):
+    process, out, log = mjx_smoke_runs[name]
     code = process.wait(timeout=900)
     log.flush()
     assert code == 0, (out.parent / f"{name}.log").read_text()[-3000:]
