@@ -77,7 +77,25 @@ def summary_table(run_dir: str, device: str) -> str:
     lines.append("")
     lines.append(f"{steps} env steps per agent, {seeds} seeds; wall-clock {wall / 60:.1f} min for all agents "
                  f"of this environment (the last invocation's compile time included once) on {device}.")
+    minutes = paper_length_minutes(metrics)
+    if minutes is not None:
+        lines.append(f"At the steady rate of these epochs, the paper's {PAPER_STEPS:,} env steps per agent would take "
+                     f"{minutes:.1f} min, evaluation and compilation included (an extrapolation, not a run).")
     return "\n".join(lines)
+
+
+PAPER_STEPS = 1_500_000
+
+
+def paper_length_minutes(metrics) -> float | None:
+    """Wall-clock minutes of the same run at the paper's length: the mean time (training and
+    evaluation) of the epochs after the first, which holds the warm-up and so is cheaper, for
+    every epoch, plus one compilation. None with a single epoch (no steady one)."""
+    seconds = metrics.groupby("epoch")["epoch_seconds"].first()
+    if len(seconds) < 2:
+        return None
+    steps_per_epoch = metrics["env_steps"].max() / (metrics["epoch"].max() + 1)
+    return (PAPER_STEPS / steps_per_epoch * seconds.iloc[1:].mean() + metrics["compile_seconds"].iloc[-1]) / 60
 
 
 def write_results(args, envs: list[str]) -> str:

@@ -3,6 +3,7 @@
 import os
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from jtroac.plot import action_density, group_of, load_run, main as plot_main
@@ -61,3 +62,12 @@ def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
         assert algo in results
     assert os.path.exists(tmp_path / "docs" / "figures" / "actions-pendulum.png")
     assert reproduce.main(common) == 0  # a finished environment is skipped, the table rewritten
+
+
+def test_paper_length_extrapolates_the_steady_epochs_and_adds_one_compile():
+    # Two agents, three epochs of 1000 steps: the first (warm-up) 5 s, then 20 s and 30 s; 60 s compile.
+    metrics = pd.DataFrame({"epoch": [0, 0, 1, 1, 2, 2], "env_steps": [1000, 1000, 2000, 2000, 3000, 3000],
+                            "epoch_seconds": [5.0, 5.0, 20.0, 20.0, 30.0, 30.0], "compile_seconds": [60.0] * 6})
+    # 1.5M / 1000 epochs of 25 s, plus 60 s: 37560 s.
+    assert reproduce.paper_length_minutes(metrics) == pytest.approx(37560 / 60)
+    assert reproduce.paper_length_minutes(metrics[metrics["epoch"] == 0]) is None
