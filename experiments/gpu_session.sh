@@ -44,9 +44,11 @@ python3 -c "import jax, mujoco, brax; print(jax.__version__, jax.devices(), mujo
 
 reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128
            --out "$out/reproduce" --no-checkpoint-buffer)
-# Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC, jtroac SAC and TROAC alone (OAC has
-# the same program as TROAC: its figure adds little for a minute of device time), the 3 x 5 sweep.
-stage bench-paper python3 experiments/bench.py --parts paper,sweep --algos sac,troac --out "$out/bench-paper"
+# Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the 3 x 5
+# sweep (about 4.5 minutes, the first thing a short lease should bring back). TROAC alone in this
+# regime was measured before (102 env steps/s, H100); its cost against SAC is measured where the
+# learner bounds the step (bench-brax).
+stage bench-paper python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
 # Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there, and
 # the same with physics fast (one process: the fast runs' ratios are to these).
 stage bench-brax python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
