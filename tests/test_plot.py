@@ -60,6 +60,7 @@ def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
     results = (tmp_path / "docs" / "results.md").read_text()
     for algo in ("| sac |", "| oac |", "| troac |"):
         assert algo in results
+    assert "the paper's 1,500,000 env steps per agent would take" in results
     assert os.path.exists(tmp_path / "docs" / "figures" / "actions-pendulum.png")
     assert reproduce.main(common) == 0  # a finished environment is skipped, the table rewritten
 
