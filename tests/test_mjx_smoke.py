@@ -3,10 +3,10 @@
 MJX compiles slowly on a CPU (one to two minutes of CPU per environment), so each environment
 runs as one CLI process, with XLA's CPU backend optimisations lowered: that cuts compile time,
 and these runs are 40 steps long. tests/conftest.py starts the processes when the session
-starts and runs these tests last, so the compiles overlap the rest of the suite. The default suite runs hopper and ant
-(the paper's first environment and its one with the most contacts and action dimensions), one
-process per core, which keeps the suite under 10 minutes on two cores; JTROAC_TEST_ALL_MJX=1
-adds halfcheetah, walker2d and humanoid (about three minutes more).
+starts and runs these tests last, so the compiles overlap the rest of the suite. The default
+suite runs hopper and ant (the paper's first environment and its one with the most contacts and
+action dimensions), one process per core, which keeps the suite under 10 minutes on two cores;
+JTROAC_TEST_ALL_MJX=1 adds halfcheetah, walker2d and humanoid (about three minutes more).
 """
 
 import os
