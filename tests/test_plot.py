@@ -72,3 +72,11 @@ def test_paper_length_extrapolates_the_steady_epochs_and_adds_one_compile():
     # 1.5M / 1000 epochs of 25 s, plus 60 s: 37560 s.
     assert reproduce.paper_length_minutes(metrics) == pytest.approx(37560 / 60)
     assert reproduce.paper_length_minutes(metrics[metrics["epoch"] == 0]) is None
+
+
+def test_committed_results_match_their_run_data():
+    """docs/results.md's hopper table is what summary_table makes of the committed GPU run."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    table = reproduce.summary_table(os.path.join(root, "docs", "runs", "hopper-320k-h200"), "cuda:0")
+    with open(os.path.join(root, "docs", "results.md")) as f:
+        assert table in f.read()
