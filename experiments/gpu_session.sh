@@ -12,12 +12,12 @@
 # Each stage writes under $1 (NAME.log, NAME.rc); a stage that succeeded (NAME.done) is skipped
 # when the script runs again; the script exits non-zero if any stage failed. Stage names after $1
 # run only those (in the script's order), for a lease too short for all:
-#   bash experiments/gpu_session.sh /tmp/gpu bench-paper reproduce-hopper
+#   bash experiments/gpu_session.sh /tmp/gpu bench-more reproduce-halfcheetah
 set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" bench-paper bench-brax reproduce-hopper bench-more reproduce-halfcheetah reproduce-ant reproduce-all "
+stages=" bench-more reproduce-halfcheetah reproduce-ant reproduce-hopper-fast reproduce-hopper-256 bench-paper bench-brax reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -44,21 +44,30 @@ python3 -c "import jax, mujoco, brax; print(jax.__version__, jax.devices(), mujo
 
 reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128
            --out "$out/reproduce" --no-checkpoint-buffer)
-# Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the 3 x 5
-# sweep (about 4.5 minutes, the first thing a short lease should bring back). TROAC alone in this
-# regime was measured before (102 env steps/s, H100); its cost against SAC is measured where the
-# learner bounds the step (bench-brax).
-stage bench-paper python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
-# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there, and
-# the same with physics fast (one process: the fast runs' ratios are to these).
-stage bench-brax python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
-# Issue 5 (and issue 4's 15-minute target, from its steady epochs): hopper first.
-stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
-# Issue 4: the learner and the search alone, the MJX ceiling and what resets cost, and a profile
-# of a training epoch (its traces stay on the machine: too large to bring back).
+# What the fifth session's H200 lease did not reach comes first (docs/benchmarks.md, "fifth
+# session"); the stages it did run follow, so a longer lease measures them again beside the rest.
+# Issue 4: the learner (1 and 15 agents) and the search alone, the MJX ceiling and what resets
+# cost (batch 1: where jtroac trails Brax), and a profile of a training epoch (its traces stay on
+# the machine: too large to bring back).
 stage bench-more python3 experiments/bench.py --parts learner,search,ceiling,profile --out "$out/bench-more"
+# Issue 5: the two environments not reproduced yet (about 5 minutes each).
 stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
+# Issue 4: what physics fast does to returns, hopper at the same budget as reproduce-hopper.
+stage reproduce-hopper-fast "${reproduce[@]}" --envs hopper --physics fast --out "$out/reproduce-fast" \
+  --results "$out/docs-hopper-fast/results.md"
+# Issue 4's 15-minute target: 128 envs with an evaluation every 64k steps extrapolated to 15.1
+# min; twice the envs (half the physics steps per env step) and half the evaluations.
+stage reproduce-hopper-256 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
+  --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
+# Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
+# 3 x 5 sweep (about 6.5 minutes).
+stage bench-paper python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
+# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there, and
+# the same with physics fast (one process: the fast runs' ratios are to these; about 9 minutes).
+stage bench-brax python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
+# Issue 5: hopper again (about 4.5 minutes), then one results.md of all three (finished ones skipped).
+stage reproduce-hopper "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
 stage reproduce-all "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"
 echo "== all stages run, failed: $failed"
 exit $failed
