@@ -6,7 +6,9 @@ One run directory per environment (all 15 agents of an environment in one progra
 Appendix B's hyperparameters. Resumable across separate invocations: a finished environment
 is skipped, an unfinished one resumes from its last checkpoint, and `--time-limit` stops
 cleanly (with a checkpoint) so each invocation fits a 10-minute command. When every
-environment is done it writes the figures and the results table (`--results`).
+environment is done it writes the figures and the results table (`--results`). Environments
+run on different machines combine: a finished run directory brought back without its
+checkpoints counts as done by the epochs its metrics.csv logged.
 """
 
 from __future__ import annotations
@@ -18,10 +20,11 @@ import shutil
 import sys
 
 import numpy as np
+import pandas as pd
 
 from jtroac import checkpoint, cli
 from jtroac.plot import plot_all, read_metrics
-from jtroac.train import train
+from jtroac.train import Diverged, ResumeError, train
 
 
 def run_args(env: str, args) -> list[str]:
@@ -33,9 +36,12 @@ def run_args(env: str, args) -> list[str]:
 
 
 def epochs_done(run_dir: str) -> int:
-    if not os.path.isdir(checkpoint.directory(run_dir)):
-        return 0
-    return checkpoint.latest(checkpoint.manager(run_dir)) or 0
+    """The latest checkpoint's epoch; for a run directory without checkpoints (brought back from
+    another machine without them), the epochs its metrics.csv logged."""
+    if os.path.isdir(checkpoint.directory(run_dir)):
+        return checkpoint.latest(checkpoint.manager(run_dir)) or 0
+    metrics = os.path.join(run_dir, "metrics.csv")
+    return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()) if os.path.exists(metrics) else 0
 
 
 def run_env(env: str, args, deadline: float | None) -> bool:
@@ -44,21 +50,32 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     parsed = cli.parse(run_args(env, args) + ["--out", run_dir])
     config, agents = cli.config(parsed), cli.agents(parsed)
     done = epochs_done(run_dir)
+    if done:  # a finished run counts only if it is the run asked for
+        cli.check_resumable(run_dir, config, agents)
     if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
-    if done:
-        cli.check_resumable(run_dir, config, agents)
     print(f"{env}: {'resuming after epoch ' + str(done) if done else 'starting'}", flush=True)
     train(config, agents, run_dir=run_dir, checkpoint_every=1, resume=bool(done), time_limit_s=deadline,
           log=lambda line: print(f"  {env}: {line}", flush=True), extra={"args": vars(parsed)})
     return epochs_done(run_dir) >= config.num_epochs
 
 
-def summary_table(run_dir: str, device: str) -> str:
+def run_device(run_dir: str) -> str:
+    """The device (and date) config.json recorded; older runs recorded device names only."""
+    import json
+
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    device = saved.get("device_kind") or ", ".join(saved["devices"])
+    return f"{device}, {saved['date']}" if "date" in saved else device
+
+
+def summary_table(run_dir: str) -> str:
     """Per algorithm: final evaluation return (mean, std over seeds), and over the whole of
     training: boundary fraction, discontinuity cost, TROAC's fallback rate; wall-clock time."""
     metrics = read_metrics(run_dir)
+    device = run_device(run_dir)
     final = metrics[metrics["epoch"] == metrics["epoch"].max()]
     wall = metrics.groupby("epoch")["epoch_seconds"].first().sum() + metrics["compile_seconds"].iloc[-1]
     lines = [
@@ -99,8 +116,6 @@ def paper_length_minutes(metrics) -> float | None:
 
 
 def write_results(args, envs: list[str]) -> str:
-    import json
-
     run_dirs = [os.path.join(args.out, env) for env in envs]
     figures = os.path.join(args.out, "figures")
     paths = plot_all(run_dirs, figures)
@@ -108,8 +123,6 @@ def write_results(args, envs: list[str]) -> str:
     os.makedirs(os.path.join(docs, "figures"), exist_ok=True)
     for path in paths:
         shutil.copy(path, os.path.join(docs, "figures", os.path.basename(path)))
-    with open(os.path.join(run_dirs[0], "config.json")) as f:
-        device = ", ".join(json.load(f)["devices"])
     sections = [
         "# Results",
         "",
@@ -118,7 +131,7 @@ def write_results(args, envs: list[str]) -> str:
         "",
     ]
     for env, run_dir in zip(envs, run_dirs):
-        sections += [f"## {env}", "", summary_table(run_dir, device), "",
+        sections += [f"## {env}", "", summary_table(run_dir), "",
                      f"![returns](figures/returns.png) ![actions](figures/actions-{env}.png)", ""]
     with open(args.results, "w") as f:
         f.write("\n".join(sections))
@@ -146,9 +159,12 @@ def main(argv=None) -> int:
             break
         try:
             finished.append(run_env(env, args, left))
-        except cli.UsageError as error:
-            print(f"error: {error}", file=sys.stderr)
+        except (cli.UsageError, ResumeError) as error:
+            print(f"error: {env}: {error}", file=sys.stderr)
             return 2
+        except Diverged as error:
+            print(f"error: {env}: {error}", file=sys.stderr)
+            return 1
         if not finished[-1]:
             break
     if len(finished) == len(envs) and all(finished):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import datetime
 import json
 import os
 
@@ -52,6 +53,8 @@ class RunWriter:
             ],
             "jax": jax.__version__,
             "devices": [str(d) for d in jax.devices()],
+            "device_kind": jax.devices()[0].device_kind,  # "NVIDIA H200"; the names above are "cuda:0"
+            "date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),  # of this invocation
             **(extra or {}),
         }
         with open(os.path.join(out, "config.json"), "w") as f:

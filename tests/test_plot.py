@@ -1,6 +1,7 @@
 """Figures from run directories, and the reproduction script's resumable flow and table."""
 
 import os
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -74,9 +75,34 @@ def test_paper_length_extrapolates_the_steady_epochs_and_adds_one_compile():
     assert reproduce.paper_length_minutes(metrics[metrics["epoch"] == 0]) is None
 
 
-def test_committed_results_match_their_run_data():
-    """docs/results.md's hopper table is what summary_table makes of the committed GPU run."""
+def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, monkeypatch):
+    """docs/runs/reproduce holds the GPU runs without their checkpoints: reproduce.py counts them
+    as finished (no training) and rebuilds docs/results.md's tables from them."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    table = reproduce.summary_table(os.path.join(root, "docs", "runs", "hopper-320k-h200"), "cuda:0")
+    shutil.copytree(os.path.join(root, "docs", "runs", "reproduce"), tmp_path / "runs")
+    monkeypatch.setattr(reproduce, "train", lambda *a, **k: pytest.fail("a finished run was trained again"))
+    results = tmp_path / "results.md"
+    assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128",
+                           "--out", str(tmp_path / "runs"), "--results", str(results), "--no-checkpoint-buffer"]) == 0
     with open(os.path.join(root, "docs", "results.md")) as f:
-        assert table in f.read()
+        committed = f.read()
+    tables = results.read_text().split("## hopper")[1].split("![returns]")[0]
+    assert "| troac | 2876.2 +- 788.0 |" in tables and tables in committed
+
+
+def test_reproduce_refuses_a_finished_run_of_another_config(tmp_path, capsys):
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    shutil.copytree(os.path.join(root, "docs", "runs", "reproduce"), tmp_path / "runs")
+    assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "64",
+                           "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md")]) == 2
+    assert "num_envs 128 -> 64" in capsys.readouterr().err
+
+
+def test_reproduce_stops_on_a_brought_back_run_that_did_not_finish(tmp_path, capsys):
+    common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
+              "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+    assert reproduce.main(common + ["--time-limit", "0.001"]) == 3
+    shutil.rmtree(tmp_path / "runs" / "pendulum" / "checkpoints")  # left behind on another machine
+    assert reproduce.epochs_done(str(tmp_path / "runs" / "pendulum")) == 1  # from metrics.csv
+    assert reproduce.main(common) == 2
+    assert "no complete checkpoint" in capsys.readouterr().err
