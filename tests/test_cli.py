@@ -1,8 +1,10 @@
 """The command line: a complete run directory, and one-line errors for bad options."""
 
+import datetime
 import json
 import os
 
+import jax
 import numpy as np
 import pandas as pd
 import pytest
@@ -26,6 +28,8 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
     assert [a["name"] for a in manifest["agents"]] == ["sac-seed0", "sac-seed1", "troac-seed0", "troac-seed1"]
     assert manifest["agents"][0]["hparams"]["delta"] == 0.0
     assert manifest["agents"][2]["hparams"]["max_backtracks"] == 3
+    assert manifest["device_kind"] == jax.devices()[0].device_kind  # "cpu" here, "NVIDIA H200" there
+    assert manifest["date"] == datetime.datetime.now(datetime.timezone.utc).date().isoformat()
 
     metrics = pd.read_csv(out / "metrics.csv")
     assert len(metrics) == 2 * 4  # epochs x agents
