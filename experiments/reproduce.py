@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import os
 import shutil
 import sys
@@ -63,8 +64,6 @@ def run_env(env: str, args, deadline: float | None) -> bool:
 
 def run_device(run_dir: str) -> str:
     """The device (and date) config.json recorded; older runs recorded device names only."""
-    import json
-
     with open(os.path.join(run_dir, "config.json")) as f:
         saved = json.load(f)
     device = saved.get("device_kind") or ", ".join(saved["devices"])

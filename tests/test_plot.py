@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from jtroac.plot import action_density, group_of, load_run, main as plot_main
-from jtroac.train import main as train_main
+from jtroac.train import Diverged, main as train_main
 
 import reproduce  # experiments/ is on the path: conftest.py
 
@@ -106,3 +106,15 @@ def test_reproduce_stops_on_a_brought_back_run_that_did_not_finish(tmp_path, cap
     assert reproduce.epochs_done(str(tmp_path / "runs" / "pendulum")) == 1  # from metrics.csv
     assert reproduce.main(common) == 2
     assert "no complete checkpoint" in capsys.readouterr().err
+
+
+def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, capsys):
+    def diverge(*args, **kwargs):
+        raise Diverged("agent sac-seed0 produced a non-finite eval_return in epoch 2; stopping")
+
+    monkeypatch.setattr(reproduce, "train", diverge)
+    args = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
+            "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+    assert reproduce.main(args) == 1
+    assert capsys.readouterr().err == ("error: pendulum: agent sac-seed0 produced a non-finite eval_return in epoch 2;"
+                                       " stopping\n")
