@@ -12,6 +12,7 @@ from jtroac.train import Diverged, main as train_main
 
 import reproduce  # experiments/ is on the path: conftest.py
 
+DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs")
 TINY = ["--warmup", "100", "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2"]
 
 
@@ -78,21 +79,19 @@ def test_paper_length_extrapolates_the_steady_epochs_and_adds_one_compile():
 def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, monkeypatch):
     """docs/runs/reproduce holds the GPU runs without their checkpoints: reproduce.py counts them
     as finished (no training) and rebuilds docs/results.md's tables from them."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    shutil.copytree(os.path.join(root, "docs", "runs", "reproduce"), tmp_path / "runs")
+    shutil.copytree(os.path.join(DOCS, "runs", "reproduce"), tmp_path / "runs")
     monkeypatch.setattr(reproduce, "train", lambda *a, **k: pytest.fail("a finished run was trained again"))
     results = tmp_path / "results.md"
     assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128",
                            "--out", str(tmp_path / "runs"), "--results", str(results), "--no-checkpoint-buffer"]) == 0
-    with open(os.path.join(root, "docs", "results.md")) as f:
+    with open(os.path.join(DOCS, "results.md")) as f:
         committed = f.read()
     tables = results.read_text().split("## hopper")[1].split("![returns]")[0]
     assert "| troac | 2876.2 +- 788.0 |" in tables and tables in committed
 
 
 def test_reproduce_refuses_a_finished_run_of_another_config(tmp_path, capsys):
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    shutil.copytree(os.path.join(root, "docs", "runs", "reproduce"), tmp_path / "runs")
+    shutil.copytree(os.path.join(DOCS, "runs", "reproduce"), tmp_path / "runs")
     assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "64",
                            "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md")]) == 2
     assert "num_envs 128 -> 64" in capsys.readouterr().err
