@@ -12,12 +12,12 @@
 # Each stage writes under $1 (NAME.log, NAME.rc); a stage that succeeded (NAME.done) is skipped
 # when the script runs again; the script exits non-zero if any stage failed. Stage names after $1
 # run only those (in the script's order), for a lease too short for all:
-#   bash experiments/gpu_session.sh /tmp/gpu bench-more reproduce-halfcheetah
+#   bash experiments/gpu_session.sh /tmp/gpu bench-profile reproduce-halfcheetah
 set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" bench-more reproduce-halfcheetah reproduce-ant reproduce-hopper-fast reproduce-hopper-256 bench-paper bench-brax reproduce-hopper reproduce-all "
+stages=" bench-profile bench-more reproduce-halfcheetah reproduce-ant reproduce-hopper-fast reproduce-hopper-256 bench-paper bench-brax reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -46,10 +46,12 @@ reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 -
            --out "$out/reproduce" --no-checkpoint-buffer)
 # What the fifth session's H200 lease did not reach comes first (docs/benchmarks.md, "fifth
 # session"); the stages it did run follow, so a longer lease measures them again beside the rest.
-# Issue 4: the learner (1 and 15 agents) and the search alone, the MJX ceiling and what resets
-# cost (batch 1: where jtroac trails Brax), and a profile of a training epoch (its traces stay on
-# the machine: too large to bring back).
-stage bench-more python3 experiments/bench.py --parts learner,search,ceiling,profile --out "$out/bench-more"
+# Issue 4: a profile of a training epoch, paper regime and Brax's settings, for the explanation of
+# where the time goes (its traces stay on the machine: too large to bring back); then the learner
+# (1 and 15 agents) and the search alone, the MJX ceiling and what resets cost (batch 1: where
+# jtroac trails Brax).
+stage bench-profile python3 experiments/bench.py --parts profile --out "$out/bench-profile"
+stage bench-more python3 experiments/bench.py --parts learner,search,ceiling --out "$out/bench-more"
 # Issue 5: the two environments not reproduced yet (about 5 minutes each).
 stage reproduce-halfcheetah "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
