@@ -137,6 +137,20 @@ def write_results(args, envs: list[str]) -> str:
     return args.results
 
 
+def check(args, envs: list[str]) -> int:
+    """The options of every environment's run, validated as the trainer would (before a GPU lease)."""
+    for env in envs:
+        try:
+            parsed = cli.parse(run_args(env, args) + ["--out", os.path.join(args.out, env)])
+            config, agents = cli.config(parsed), cli.agents(parsed)
+        except cli.UsageError as error:
+            print(f"error: {env}: {error}", file=sys.stderr)
+            return 2
+        print(f"{env}: {len(agents)} agents x {config.num_envs} envs, {config.num_epochs} epochs of "
+              f"{config.epoch_steps} env steps, physics {config.physics}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="hopper,halfcheetah,ant")
@@ -148,8 +162,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="runs/reproduce")
     parser.add_argument("--results", default="docs/results.md")
     parser.add_argument("--time-limit", type=float, default=None, help="seconds per invocation, then stop cleanly")
+    parser.add_argument("--check", action="store_true", help="validate every environment's options, train nothing")
     args, args.extra = parser.parse_known_args(argv)
     envs = [e for e in args.envs.split(",") if e]
+    if args.check:
+        return check(args, envs)
     start = datetime.datetime.now()
     finished = []
     for env in envs:
