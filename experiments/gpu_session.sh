@@ -17,7 +17,7 @@ set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" bench-profile bench-more reproduce-halfcheetah reproduce-ant reproduce-hopper-fast reproduce-hopper-256 bench-paper bench-brax reproduce-hopper reproduce-all "
+stages=" bench-profile bench-more reproduce-halfcheetah reproduce-ant reproduce-hopper-fast reproduce-hopper-256 bench-xla bench-paper bench-brax reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -62,6 +62,11 @@ stage reproduce-hopper-fast "${reproduce[@]}" --envs hopper --physics fast --out
 # min; twice the envs (half the physics steps per env step) and half the evaluations.
 stage reproduce-hopper-256 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
   --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
+# Issue 4, XLA flags: command buffers (CUDA graphs) for loops and conditionals too, which could
+# cut the launch latency of the 64 chained updates of a vector step; Brax's trainer runs under the
+# same flags (about 4.5 minutes; compare jtroac with bench-brax's on the same machine).
+stage bench-xla env XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" \
+  python3 experiments/bench.py --parts brax --algos sac --out "$out/bench-xla"
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
