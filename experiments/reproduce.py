@@ -45,11 +45,16 @@ def epochs_done(run_dir: str) -> int:
     return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()) if os.path.exists(metrics) else 0
 
 
-def run_env(env: str, args, deadline: float | None) -> bool:
-    """Trains (or resumes) one environment; True when it has finished all its epochs."""
+def parse_env(env: str, args):
+    """One environment's trainer options, validated: (run dir, parsed options, config, agents)."""
     run_dir = os.path.join(args.out, env)
     parsed = cli.parse(run_args(env, args) + ["--out", run_dir])
-    config, agents = cli.config(parsed), cli.agents(parsed)
+    return run_dir, parsed, cli.config(parsed), cli.agents(parsed)
+
+
+def run_env(env: str, args, deadline: float | None) -> bool:
+    """Trains (or resumes) one environment; True when it has finished all its epochs."""
+    run_dir, parsed, config, agents = parse_env(env, args)
     done = epochs_done(run_dir)
     if done:  # a finished run counts only if it is the run asked for
         cli.check_resumable(run_dir, config, agents)
@@ -141,8 +146,7 @@ def check(args, envs: list[str]) -> int:
     """The options of every environment's run, validated as the trainer would (before a GPU lease)."""
     for env in envs:
         try:
-            parsed = cli.parse(run_args(env, args) + ["--out", os.path.join(args.out, env)])
-            config, agents = cli.config(parsed), cli.agents(parsed)
+            _, _, config, agents = parse_env(env, args)
         except cli.UsageError as error:
             print(f"error: {env}: {error}", file=sys.stderr)
             return 2
