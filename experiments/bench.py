@@ -54,32 +54,51 @@ def install_brax_shim():
             lambda *a: jax.device_put(jnp.stack(a)), *xs)
 
 
-RESETS = ("none", "every step", "on demand")
+# How the env is stepped in the ceiling: "none" is the raw env under jtroac's two vmaps (agents,
+# envs); "every step" and "on demand" add jtroac's resets (before and after 2026-12-14); "one
+# vmap" is the raw env under a single vmap; "brax wrappers" is what Brax's SAC trainer steps
+# (brax.envs.training.wrap: one vmap, its episode counter and its cached-state auto-reset). At
+# batch 1 the last two say whether jtroac's gap to Brax lies in how the same env is stepped.
+VARIANTS = ("none", "every step", "on demand", "one vmap", "brax wrappers")
 
 
-def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, reset: str = "none") -> dict:
-    """Env steps/s with random actions in a jitted lax.scan (no learner). reset: "none" is the raw
-    env; "every step" is AutoReset.step under vmap (the reset computed at every step and kept
-    where an episode ended, jtroac's trainer before 2026-12-14); "on demand" is the trainer's
-    path now (jtroac.train.reset_finished: a cond, skipped on steps where no episode ended)."""
+def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: str = "none") -> dict:
+    """Env steps/s with random actions in a jitted lax.scan (no learner), the env stepped as
+    `variant` (VARIANTS) says. "on demand" is the trainer's path now (jtroac.train.reset_finished:
+    a cond, skipped on steps where no episode ended)."""
     from jtroac.envs import AutoReset, make_env, step_keeping_types
     from jtroac.train import reset_finished
 
     raw = make_env(env_name, physics)
     env = AutoReset(raw, 1000)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)[None]  # [1 agent, batch]
-    if reset == "none":
+    if variant == "none":
         state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys).inner
         one_step = jax.vmap(jax.vmap(lambda s, a: step_keeping_types(raw, s, a)))
-    elif reset == "every step":
+    elif variant == "every step":
         state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
         one_step = jax.vmap(jax.vmap(lambda s, a: env.step(s, a)[0]))
-    else:
+    elif variant == "on demand":
         state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
 
         def one_step(s, a):
             s, transition = jax.vmap(jax.vmap(env.step_without_reset))(s, a)
             return reset_finished(env, s, transition.done)
+    elif variant == "one vmap":
+        state = jax.jit(jax.vmap(env.reset))(keys[0]).inner
+
+        def one_step(s, a):
+            return jax.vmap(lambda s, a: step_keeping_types(raw, s, a))(s, a[0])
+    elif variant == "brax wrappers":
+        from brax.envs.wrappers.training import wrap
+
+        wrapped = wrap(raw, episode_length=1000)
+        state = jax.jit(wrapped.reset)(keys[0])
+
+        def one_step(s, a):
+            return step_keeping_types(wrapped, s, a[0])
+    else:
+        raise ValueError(f"ceiling variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
 
     @jax.jit
     def rollout(state, key):
@@ -88,7 +107,7 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, reset: st
         return jax.lax.scan(one, state, jax.random.split(key, steps))[0]
 
     first_call_s, seconds = time_steady(rollout, state)
-    label = f"ceiling b{batch} {physics}" + ("" if reset == "none" else f", reset {reset}")
+    label = f"ceiling b{batch} {physics}" + ("" if variant == "none" else f", {variant}")
     return {"part": label, "env_steps_per_s": batch * steps / seconds, "first_call_s": first_call_s}
 
 
@@ -426,11 +445,10 @@ def main(argv=None):
             for result in search_cost(args.env, states):
                 record(result)
     if "ceiling" in parts:
-        for batch in (1, 15, 128, 15 * args.sweep_envs):
+        for batch in (1, 15, 128, 15 * args.sweep_envs):  # batch 1 first: where jtroac trails Brax
             baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))
-        for batch in (1, 15):
-            for reset in RESETS[1:]:
-                record(ceiling(args.env, batch, "brax", reset=reset), f"ceiling-{batch}")
+            for variant in VARIANTS[1:] if batch in (1, 15) else ():
+                record(ceiling(args.env, batch, "brax", variant=variant), f"ceiling-{batch}")
     if "profile" in parts:  # where the time of a step goes: the paper's regime and Brax's settings
         # 300 steps of batch 1 make a trace of some 10^5 kernels: enough, and small. A full-size
         # replay buffer, so that sampling costs what it costs in a real run.

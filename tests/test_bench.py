@@ -38,3 +38,13 @@ def test_kernel_summary_of_a_trace_without_gpu_events_is_empty_and_says_so():
     assert "holds no GPU kernel events" in markdown([row])
     gpu = dict(row, **kernel_summary(ProfileData.from_text_proto(TRACE), wall_s=1.0, vector_steps=2))
     assert "| `loop_fusion` | 2 | 85.7 % |" in markdown([gpu])
+
+
+def test_every_ceiling_variant_steps_the_env_and_an_unknown_one_is_refused():
+    from bench import VARIANTS, ceiling
+
+    for variant in VARIANTS:  # pendulum: the same code paths as MJX, at no compile cost
+        result = ceiling("pendulum", 3, "brax", steps=5, variant=variant)
+        assert result["env_steps_per_s"] > 0 and result["part"].startswith("ceiling b3 brax")
+    with pytest.raises(ValueError, match="ceiling variant must be one of none, every step"):
+        ceiling("pendulum", 3, "brax", steps=5, variant="two vmaps")

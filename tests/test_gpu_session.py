@@ -49,3 +49,54 @@ def test_a_stage_that_does_not_exist_is_refused(tmp_path):
                             capture_output=True, text=True)
     assert result.returncode == 2
     assert "unknown stage 'reproduce-everything'" in result.stdout
+
+
+POLL = os.path.join(os.path.dirname(SCRIPT), "gpu_poll.sh")
+
+
+def fake_bin(tmp_path, python3_body: str) -> dict:
+    """PATH with a python3 and nvidia-smi that run `python3_body` (sh) instead."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for name, body in (("python3", python3_body), ("nvidia-smi", "exit 0")):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    return dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
+
+
+def test_a_poll_returns_as_soon_as_a_stage_fails_and_brings_back_the_logs(tmp_path):
+    # the imports check passes, reproduce.py fails at once, every bench runs for a minute
+    env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; experiments/reproduce.py) echo no module; exit 1;; esac; sleep 60')
+    out, tarball = tmp_path / "gpu", tmp_path / "gpu.tgz"
+    session = subprocess.Popen(["bash", SCRIPT, str(out)], env=env, stdout=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # a poll of 10 minutes: its subprocess limit fails the test unless the failure ends it early
+        poll = subprocess.run(["bash", POLL, str(out), "600", str(tarball)], capture_output=True, text=True, timeout=120)
+        assert poll.returncode == 0, poll.stderr
+        assert "== poll: a stage failed" in poll.stdout
+        assert "reproduce-halfcheetah: exit 1" in poll.stdout and "no module" in poll.stdout
+        listed = subprocess.run(["tar", "tzf", str(tarball)], capture_output=True, text=True, check=True).stdout
+        assert "gpu/session.log" in listed and "gpu/reproduce-halfcheetah.log" in listed
+    finally:
+        os.killpg(session.pid, 9)
+        session.wait()
+
+
+def test_a_poll_of_a_finished_session_returns_at_once_and_a_missing_one_is_named(tmp_path):
+    env = fake_bin(tmp_path, "exit 0")
+    out = tmp_path / "gpu"
+    subprocess.run(["bash", SCRIPT, str(out), "bench-ceiling"], env=env, check=True, capture_output=True)
+    poll = subprocess.run(["bash", POLL, str(out), "600", str(tmp_path / "gpu.tgz")], capture_output=True, text=True,
+                          timeout=60)
+    assert "== poll: the session is not running" in poll.stdout and "bench-ceiling: exit 0" in poll.stdout
+    missing = subprocess.run(["bash", POLL, str(tmp_path / "none"), "1", str(tmp_path / "x.tgz")],
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 2 and "no session in" in missing.stdout
+
+
+def test_a_session_whose_packages_do_not_import_stops_at_once_and_says_why(tmp_path):
+    env = fake_bin(tmp_path, 'case "$1" in -c) echo "No module named jtroac"; exit 1;; esac')
+    result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu")], env=env, capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "cannot import jax, mujoco, brax and jtroac" in result.stdout
+    assert "No module named jtroac" in (tmp_path / "gpu" / "device.txt").read_text()
