@@ -179,12 +179,20 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     config, agents = jtroac_args(env_name, algos, seeds, **{**settings, "epochs": 2})
     if config.warmup > config.epoch_steps:
         raise ValueError(f"profile: warm-up ({config.warmup}) must end within the first epoch ({config.epoch_steps})")
+    # Each phase says when it starts: the sixth session's profile hung with no output, the GPU idle.
+    say = lambda *what: print(f"  profile {label}:", *what, flush=True)
+    say("compiling, then the warm-up epoch")
+    start = time.perf_counter()
     prepared = prepare(config, agents, evaluation=False)  # no evaluation: a compile less of the MJX rollout
     states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
+    say(f"warm-up done after {time.perf_counter() - start:.1f} s; starting the trace")
     with jax.profiler.trace(trace_dir):  # timed inside: starting and writing the trace take seconds
+        say("tracing one epoch")
         start = time.perf_counter()
         states = jax.block_until_ready(prepared.train_steps(states, prepared.hparams, jnp.int32(config.steps_per_epoch)))
         wall_s = time.perf_counter() - start
+        say(f"epoch done in {wall_s:.2f} s; writing the trace")
+    say("trace written")
     # a vector step: num_envs env steps of every agent and their gradient steps, one scan iteration
     vector_steps = config.steps_per_epoch
     result = {"part": f"profile jtroac {algos} x{seeds} {label}", "wall_s": wall_s, "vector_steps": vector_steps,
