@@ -93,7 +93,8 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: 
         from brax.envs.wrappers.training import wrap
 
         wrapped = wrap(raw, episode_length=1000)
-        state = jax.jit(wrapped.reset)(keys[0])
+        starts = jax.vmap(lambda k: jax.random.split(k)[1])(keys[0])  # AutoReset.reset's: the same first states
+        state = jax.jit(wrapped.reset)(starts)
 
         def one_step(s, a):
             return step_keeping_types(wrapped, s, a[0])
@@ -107,8 +108,12 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: 
         return jax.lax.scan(one, state, jax.random.split(key, steps))[0]
 
     first_call_s, seconds = time_steady(rollout, state)
+    final = rollout(state, jax.random.PRNGKey(0))
+    # The variants step the same env with the same actions: equal sums where no episode ended.
+    obs_sum = float(jnp.sum((final.inner if hasattr(final, "inner") else final).obs))
     label = f"ceiling b{batch} {physics}" + ("" if variant == "none" else f", {variant}")
-    return {"part": label, "env_steps_per_s": batch * steps / seconds, "first_call_s": first_call_s}
+    return {"part": label, "env_steps_per_s": batch * steps / seconds, "first_call_s": first_call_s,
+            "final_obs_sum": obs_sum}
 
 
 def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) -> dict:

@@ -1,16 +1,24 @@
 #!/usr/bin/env bash
 # One poll of a running experiments/gpu_session.sh, as a device call:
 #   bash /tmp/repo/experiments/gpu_poll.sh OUT_DIR SECONDS TARBALL
-# Waits until SECONDS have passed, the session has ended, or a stage has failed since this poll
-# began (so a failure is seen in seconds, not at the end of a long sleep); then prints the
+# Waits until SECONDS have passed, the session has ended, or a stage has failed since the last
+# poll ended (so a failure is seen in seconds, not at the end of a long sleep); then prints the
 # session log and the last lines of the stages that ran meanwhile, and packs OUT_DIR into
 # TARBALL without what cannot come back (checkpoints, the compilation cache, profiler traces).
 set -u
 out=$1 seconds=$2 tarball=$3
-for _ in $(seq 10); do [ -e "$out/session.pid" ] && break; sleep 1; done  # a session started just now
-[ -e "$out/session.pid" ] || { echo "no session in $out: start experiments/gpu_session.sh first"; exit 2; }
-since=$(mktemp)  # the poll's start: stages whose logs or exit codes are newer ran meanwhile
-running() { [ -e "$out/session.pid" ] && kill -0 "$(cat "$out/session.pid")" 2> /dev/null; }
+# Stages whose exit codes or logs are newer than this ran since the last poll (its mark in
+# OUT_DIR), or, at the first poll, since this one began: taken before anything else, so that a
+# stage failing in the session's first second is not missed.
+start=$(mktemp)
+trap 'rm -f "$start"' EXIT
+# session.pid lives as long as the session (a session started just now writes it within a second);
+# session.log stays after it
+for _ in $(seq 10); do [ -e "$out/session.pid" ] && break; sleep 1; done
+[ -e "$out/session.pid" ] || [ -e "$out/session.log" ] || { echo "no session in $out: start experiments/gpu_session.sh first"; exit 2; }
+since=$start
+[ -e "$out/.last-poll" ] && since=$out/.last-poll
+running() { kill -0 "$(cat "$out/session.pid" 2> /dev/null)" 2> /dev/null; }
 failed_since() {
   local rc
   for rc in $(find "$out" -maxdepth 1 -name '*.rc' -newer "$since"); do
@@ -27,5 +35,7 @@ for log in $( (find "$out" -maxdepth 1 -name '*.log' ! -name session.log -newer 
   echo "## $log"
   tail -n 4 "$log"
 done
-rm -f "$since"
-tar czf "$tarball" --exclude=checkpoints --exclude=jax-cache --exclude='trace-*' -C "$(dirname "$out")" "$(basename "$out")"
+touch "$out/.last-poll"
+# a live directory: a log growing while it is read is expected, not an error
+tar czf "$tarball" --warning=no-file-changed --exclude=checkpoints --exclude=jax-cache --exclude='trace-*' \
+  -C "$(dirname "$out")" "$(basename "$out")"

@@ -43,8 +43,13 @@ def test_kernel_summary_of_a_trace_without_gpu_events_is_empty_and_says_so():
 def test_every_ceiling_variant_steps_the_env_and_an_unknown_one_is_refused():
     from bench import VARIANTS, ceiling
 
-    for variant in VARIANTS:  # pendulum: the same code paths as MJX, at no compile cost
-        result = ceiling("pendulum", 3, "brax", steps=5, variant=variant)
-        assert result["env_steps_per_s"] > 0 and result["part"].startswith("ceiling b3 brax")
+    # pendulum: the same code paths as MJX at no compile cost; no episode ends within 5 steps,
+    # so every variant must reach the raw env's final observations
+    results = [ceiling("pendulum", 3, "brax", steps=5, variant=variant) for variant in VARIANTS]
+    assert [r["part"] for r in results] == ["ceiling b3 brax"] + [f"ceiling b3 brax, {v}" for v in VARIANTS[1:]]
+    assert all(r["env_steps_per_s"] > 0 for r in results)
+    assert [r["final_obs_sum"] for r in results] == pytest.approx([results[0]["final_obs_sum"]] * len(VARIANTS))
+    start = ceiling("pendulum", 3, "brax", steps=1)["final_obs_sum"]
+    assert start != pytest.approx(results[0]["final_obs_sum"])  # the env did move
     with pytest.raises(ValueError, match="ceiling variant must be one of none, every step"):
         ceiling("pendulum", 3, "brax", steps=5, variant="two vmaps")

@@ -5,6 +5,7 @@ typo is found here and not in a scarce GPU lease."""
 import os
 import re
 import subprocess
+import time
 
 import bench  # experiments/ is on the path: conftest.py
 import reproduce
@@ -64,9 +65,19 @@ def fake_bin(tmp_path, python3_body: str) -> dict:
     return dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
 
 
-def test_a_poll_returns_as_soon_as_a_stage_fails_and_brings_back_the_logs(tmp_path):
+def gone(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            return "\nState:\tZ" in status.read()  # a zombie has ended
+    except FileNotFoundError:
+        return True
+
+
+def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_and_its_stage(tmp_path):
     # the imports check passes, reproduce.py fails at once, every bench runs for a minute
-    env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; experiments/reproduce.py) echo no module; exit 1;; esac; sleep 60')
+    pids = tmp_path / "pids"
+    env = fake_bin(tmp_path, f'case "$1" in -c) exit 0;; experiments/reproduce.py) echo no module; exit 1;; esac\n'
+                             f'echo $$ >> {pids}; sleep 60')
     out, tarball = tmp_path / "gpu", tmp_path / "gpu.tgz"
     session = subprocess.Popen(["bash", SCRIPT, str(out)], env=env, stdout=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -77,9 +88,43 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_brings_back_the_logs(tmp_pa
         assert "reproduce-halfcheetah: exit 1" in poll.stdout and "no module" in poll.stdout
         listed = subprocess.run(["tar", "tzf", str(tarball)], capture_output=True, text=True, check=True).stdout
         assert "gpu/session.log" in listed and "gpu/reproduce-halfcheetah.log" in listed
+        for _ in range(100):  # until the first bench stage runs
+            if pids.exists() and pids.read_text().strip():
+                break
+            time.sleep(0.1)
+        stage = int(pids.read_text().split()[0])
+        session.terminate()  # SIGTERM, as `kill $(cat OUT/session.pid)`
+        assert session.wait(timeout=30) == 143
+        for _ in range(100):
+            if gone(stage):
+                break
+            time.sleep(0.1)
+        assert gone(stage), "the stage outlived its session"
+        assert not (out / "session.pid").exists()
     finally:
-        os.killpg(session.pid, 9)
-        session.wait()
+        if session.poll() is None:
+            os.killpg(session.pid, 9)
+            session.wait()
+
+
+def test_a_stage_stops_at_its_limit_and_the_session_goes_on(tmp_path):
+    env = dict(fake_bin(tmp_path, 'case "$1" in -c) exit 0;; esac; sleep 60'), JTROAC_STAGE_LIMIT="1")
+    result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu"), "bench-ceiling", "bench-profile"], env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1
+    assert "bench-ceiling (at most 1 s)" in result.stdout and "== bench-ceiling: stopped at its limit of 1 s" in result.stdout
+    assert "bench-profile: exit 124" in result.stdout  # the next stage ran, and stopped at the limit too
+    assert (tmp_path / "gpu" / "bench-ceiling.rc").read_text().strip() == "124"
+
+
+def test_the_session_puts_the_repository_and_the_wheels_on_the_path_itself(tmp_path):
+    seen = tmp_path / "pythonpath"
+    env = fake_bin(tmp_path, f'echo "$PYTHONPATH" >> {seen}')
+    env.pop("PYTHONPATH", None)  # a fresh device call's shell
+    subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu"), "bench-ceiling"], env=env, check=True, capture_output=True)
+    repo = os.path.dirname(os.path.dirname(SCRIPT))
+    for line in seen.read_text().splitlines():  # the imports check, then the stage
+        assert line.split(":")[:2] == [repo, "/tmp/site"]
 
 
 def test_a_poll_of_a_finished_session_returns_at_once_and_a_missing_one_is_named(tmp_path):
