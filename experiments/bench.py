@@ -191,7 +191,11 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     prepared = prepare(config, agents, evaluation=False)  # no evaluation: a compile less of the MJX rollout
     states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
     say(f"warm-up done after {time.perf_counter() - start:.1f} s; starting the trace")
-    with jax.profiler.trace(trace_dir):  # timed inside: starting and writing the trace take seconds
+    # Device events are all the summary reads: no Python or host tracing (less to record and
+    # write), and a tracer that cannot start is an error rather than an empty trace.
+    options = jax.profiler.ProfileOptions()
+    options.python_tracer_level, options.host_tracer_level, options.raise_error_on_start_failure = 0, 0, True
+    with jax.profiler.trace(trace_dir, profiler_options=options):  # timed inside: starting and writing take seconds
         say("tracing one epoch")
         start = time.perf_counter()
         states = jax.block_until_ready(prepared.train_steps(states, prepared.hparams, jnp.int32(config.steps_per_epoch)))
@@ -382,6 +386,7 @@ def fmt(value, spec: str) -> str:
 
 
 PARTS = ("paper", "sweep", "brax", "fast", "learner", "search", "ceiling", "profile")
+PROFILE_REGIMES = ("paper", "brax")
 
 
 def main(argv=None):
@@ -395,12 +400,19 @@ def main(argv=None):
     parser.add_argument("--algos", default="sac,oac,troac",
                         help="jtroac algorithms to time one by one (the sweep is always sac,oac,troac x 5)")
     parser.add_argument("--sweep-envs", type=int, default=128, help="envs per agent of the reproduction's sweep")
+    parser.add_argument("--profile-regimes", default=",".join(PROFILE_REGIMES),
+                        help=f"comma-separated, of {', '.join(PROFILE_REGIMES)}: the runs part profile traces, in order "
+                             "(one per process keeps one hang from taking the other)")
     parser.add_argument("--out", default="bench-out")
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
     unknown = sorted(set(parts) - set(PARTS))
     if unknown:
         parser.error(f"--parts: unknown {', '.join(unknown)}; choose from {', '.join(PARTS)}")
+    regimes = [r for r in args.profile_regimes.split(",") if r]
+    unknown = sorted(set(regimes) - set(PROFILE_REGIMES))
+    if unknown or not regimes:
+        parser.error(f"--profile-regimes: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(PROFILE_REGIMES)}")
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
@@ -462,13 +474,16 @@ def main(argv=None):
             baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))
             for variant in VARIANTS[1:] if batch in (1, 15) else ():
                 record(ceiling(args.env, batch, "brax", variant=variant), f"ceiling-{batch}")
-    if "profile" in parts:  # where the time of a step goes: the paper's regime and Brax's settings
-        # 300 steps of batch 1 make a trace of some 10^5 kernels: enough, and small. A full-size
-        # replay buffer, so that sampling costs what it costs in a real run.
-        record(profile_run(args.env, "troac", 1, "paper regime", os.path.join(args.out, "trace-paper"),
-                           epoch_steps=300, buffer_size=1_000_000, **dict(paper, warmup=256)))
-        record(profile_run(args.env, "troac", 1, "brax hopper settings", os.path.join(args.out, "trace-brax"),
-                           epoch_steps=args.epoch_steps, buffer_size=1_000_000, **brax_like))
+    # where the time of a step goes: the paper's regime and Brax's settings. 300 steps of batch 1
+    # make a trace of some 10^5 kernels: enough, and small. A full-size replay buffer, so that
+    # sampling costs what it costs in a real run.
+    for regime in regimes if "profile" in parts else ():
+        if regime == "paper":
+            record(profile_run(args.env, "troac", 1, "paper regime", os.path.join(args.out, "trace-paper"),
+                               epoch_steps=300, buffer_size=1_000_000, **dict(paper, warmup=256)))
+        else:
+            record(profile_run(args.env, "troac", 1, "brax hopper settings", os.path.join(args.out, "trace-brax"),
+                               epoch_steps=args.epoch_steps, buffer_size=1_000_000, **brax_like))
     print(markdown(results))
 
 

@@ -20,7 +20,7 @@ set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" reproduce-halfcheetah reproduce-ant bench-ceiling bench-profile reproduce-hopper-fast reproduce-hopper-256 bench-xla bench-paper bench-brax bench-more reproduce-hopper reproduce-all "
+stages=" reproduce-halfcheetah reproduce-ant bench-ceiling bench-profile-brax bench-profile-paper reproduce-hopper-fast reproduce-hopper-256 bench-xla bench-paper bench-brax bench-more reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -74,10 +74,14 @@ stage reproduce-ant 720 "${reproduce[@]}" --envs ant --results "$out/docs-ant/re
 # Issue 4: the MJX ceiling at the training runs' batch sizes, batch 1 first, with jtroac's resets,
 # one vmap, and Brax's training wrappers beside the raw env (where jtroac trails Brax: batch 1).
 stage bench-ceiling 420 python3 experiments/bench.py --parts ceiling --out "$out/bench-ceiling"
-# Issue 4: a profile of a training epoch, paper regime and Brax's settings, for the explanation of
-# where the time goes (its traces stay on the machine: too large to bring back). It hung once
-# (sixth session: 12 minutes, no output, the GPU idle), hence after the rest of issue 4's parts.
-stage bench-profile 300 python3 experiments/bench.py --parts profile --out "$out/bench-profile"
+# Issue 4: a profile of a training epoch at Brax's settings, then in the paper's regime, for the
+# explanation of where the time goes (the traces stay on the machine: too large to bring back).
+# It hung once (sixth session: 12 minutes, no output, the GPU idle), hence after the rest of
+# issue 4's parts, and one process per regime, so that a hang takes only one.
+stage bench-profile-brax 240 python3 experiments/bench.py --parts profile --profile-regimes brax \
+  --out "$out/bench-profile-brax"
+stage bench-profile-paper 240 python3 experiments/bench.py --parts profile --profile-regimes paper \
+  --out "$out/bench-profile-paper"
 # Issue 4: what physics fast does to returns, hopper at the same budget as reproduce-hopper.
 stage reproduce-hopper-fast 540 "${reproduce[@]}" --envs hopper --physics fast --out "$out/reproduce-fast" \
   --results "$out/docs-hopper-fast/results.md"

@@ -42,6 +42,7 @@ def test_every_stage_runs_once_in_order_and_its_command_validates(tmp_path, caps
             values = dict(zip(args[::2], args[1::2]))
             assert set(values["--parts"].split(",")) <= set(bench.PARTS), " ".join(command)
             assert set(values.get("--algos", "sac").split(",")) <= set(ALGOS), " ".join(command)
+            assert set(values.get("--profile-regimes", "paper").split(",")) <= set(bench.PROFILE_REGIMES)
     assert "error" not in capsys.readouterr().err
 
 
@@ -109,11 +110,11 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_an
 
 def test_a_stage_stops_at_its_limit_and_the_session_goes_on(tmp_path):
     env = dict(fake_bin(tmp_path, 'case "$1" in -c) exit 0;; esac; sleep 60'), JTROAC_STAGE_LIMIT="1")
-    result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu"), "bench-ceiling", "bench-profile"], env=env,
+    result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu"), "bench-ceiling", "bench-profile-brax"], env=env,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 1
     assert "bench-ceiling (at most 1 s)" in result.stdout and "== bench-ceiling: stopped at its limit of 1 s" in result.stdout
-    assert "bench-profile: exit 124" in result.stdout  # the next stage ran, and stopped at the limit too
+    assert "bench-profile-brax: exit 124" in result.stdout  # the next stage ran, and stopped at the limit too
     assert (tmp_path / "gpu" / "bench-ceiling.rc").read_text().strip() == "124"
 
 
