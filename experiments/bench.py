@@ -191,10 +191,11 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     prepared = prepare(config, agents, evaluation=False)  # no evaluation: a compile less of the MJX rollout
     states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
     say(f"warm-up done after {time.perf_counter() - start:.1f} s; starting the trace")
-    # Device events are all the summary reads: no Python or host tracing (less to record and
-    # write), and a tracer that cannot start is an error rather than an empty trace.
+    # Device events are all the summary reads: no Python tracing and critical host events only
+    # (defaults 1 and 2: less to record and write), and a tracer that cannot start is an error
+    # rather than an empty trace.
     options = jax.profiler.ProfileOptions()
-    options.python_tracer_level, options.host_tracer_level, options.raise_error_on_start_failure = 0, 0, True
+    options.python_tracer_level, options.host_tracer_level, options.raise_error_on_start_failure = 0, 1, True
     with jax.profiler.trace(trace_dir, profiler_options=options):  # timed inside: starting and writing take seconds
         say("tracing one epoch")
         start = time.perf_counter()
