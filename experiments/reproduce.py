@@ -91,12 +91,13 @@ def summary_table(run_dir: str) -> str:
         weights = rows["exploration_steps"]
         mean = lambda col: np.average(rows[col].fillna(0), weights=weights) if weights.sum() else float("nan")
         fallback = f"{mean('fallback_fraction'):.4f}" if group.startswith("troac") else "-"
-        lines.append(f"| {group} | {ret.mean():.1f} +- {ret.std():.1f} | {mean('boundary_fraction'):.3f} | "
+        spread = f"{ret.mean():.1f} +- {ret.std():.1f}" if len(ret) > 1 else f"{ret.mean():.1f} (one seed)"
+        lines.append(f"| {group} | {spread} | {mean('boundary_fraction'):.3f} | "
                      f"{mean('discontinuity_cost'):.3f} | {fallback} |")
     steps = int(metrics["env_steps"].max())
     seeds = metrics["seed"].nunique()
     lines.append("")
-    lines.append(f"{steps} env steps per agent, {seeds} seeds; wall-clock {wall / 60:.1f} min for all agents "
+    lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min for all agents "
                  f"of this environment (the last invocation's compile time included once) on {device}.")
     minutes = paper_length_minutes(metrics)
     if minutes is not None:

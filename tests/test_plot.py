@@ -90,6 +90,16 @@ def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, 
     assert "| troac | 2876.2 +- 788.0 |" in tables and tables in committed
 
 
+def test_the_table_of_one_seed_shows_no_spread(tmp_path):
+    run = tmp_path / "hopper"
+    shutil.copytree(os.path.join(DOCS, "runs", "reproduce", "hopper"), run)
+    metrics = pd.read_csv(run / "metrics.csv")
+    metrics[metrics["seed"] == metrics["seed"].min()].to_csv(run / "metrics.csv", index=False)
+    table = reproduce.summary_table(str(run))
+    assert "| troac | " in table and " (one seed) |" in table and "+- nan" not in table
+    assert "env steps per agent, 1 seed;" in table
+
+
 def test_reproduce_refuses_a_finished_run_of_another_config(tmp_path, capsys):
     shutil.copytree(os.path.join(DOCS, "runs", "reproduce"), tmp_path / "runs")
     assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "64",
