@@ -90,10 +90,11 @@ stage reproduce-hopper-fast 540 "${reproduce[@]}" --envs hopper --physics fast -
 stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
   --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
 # Issue 4, XLA flags: command buffers (CUDA graphs) for loops and conditionals too, which could
-# cut the launch latency of the 64 chained updates of a vector step; Brax's trainer runs under the
-# same flags (about 4.5 minutes; compare jtroac with bench-brax's on the same machine).
-stage bench-xla 540 env XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" \
-  python3 experiments/bench.py --parts brax --algos sac --out "$out/bench-xla"
+# cut the launch latency of the 64 chained updates of a vector step, and of the batch-1 step of
+# the paper's regime; Brax's trainer runs under the same flags (about 7.5 minutes; compare
+# jtroac with bench-paper's and bench-brax's on the same machine).
+stage bench-xla 900 env XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" \
+  python3 experiments/bench.py --parts paper,brax --algos sac --out "$out/bench-xla"
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
