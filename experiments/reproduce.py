@@ -49,6 +49,7 @@ def parse_env(env: str, args):
     """One environment's trainer options, validated: (run dir, parsed options, config, agents)."""
     run_dir = os.path.join(args.out, env)
     parsed = cli.parse(run_args(env, args) + ["--out", run_dir])
+    cli.check_time_limit(args.time_limit, parsed.checkpoint_buffer)  # the time limit is this script's, not the run's
     return run_dir, parsed, cli.config(parsed), cli.agents(parsed)
 
 

@@ -128,6 +128,15 @@ def _check(condition: bool, message: str):
         raise UsageError(message)
 
 
+def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
+    """A run stopped by its time limit is continued from its checkpoint, which needs the buffers."""
+    _check(
+        time_limit is None or checkpoint_buffer,
+        "--time-limit stops a run to be continued with --resume, which needs the replay buffers in the "
+        "checkpoint: drop --no-checkpoint-buffer",
+    )
+
+
 def grids(args: Args) -> dict[str, list]:
     """Each grid option's values, validated."""
     values = {name: _parse_list(name, getattr(args, name), int if name == "K" else float) for name in GRID_OPTIONS}
@@ -203,6 +212,7 @@ def config(args: Args) -> Config:
         f"--buffer-size must be at least --num-envs ({args.num_envs}), got {buffer_size}",
     )
     _check(args.time_limit is None or args.time_limit > 0, f"--time-limit must be > 0 seconds, got {args.time_limit}")
+    check_time_limit(args.time_limit, args.checkpoint_buffer)
     _check(args.checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     _check(args.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {args.eval_episodes}")
     _check(all(w >= 1 for w in args.hidden) and args.hidden, f"--hidden must be positive widths, got {args.hidden}")

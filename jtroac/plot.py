@@ -193,6 +193,9 @@ class Args:
 
 def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv)
+    if not args.run_dirs:
+        print("error: give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]", file=sys.stderr)
+        return 2
     for d in args.run_dirs:
         if not os.path.exists(os.path.join(d, "metrics.csv")):
             print(f"error: {d} is not a run directory with metrics (no metrics.csv)", file=sys.stderr)

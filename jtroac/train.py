@@ -324,6 +324,9 @@ def train(
                 f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
                 "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
             )
+        if start_epoch >= config.num_epochs:  # nothing to train: say so rather than compile and exit
+            log(f"{run_dir} is already complete: all {config.num_epochs} epochs are done (a larger --steps lengthens it)")
+            return []
     prepared = prepare(config, agents, env)
     states, hparams = prepared.states, prepared.hparams
     # states is now the only reference to the initial state: the first epoch donates it, and a

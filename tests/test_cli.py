@@ -61,6 +61,7 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
         (["--steps", "1000", "--epoch-steps", "300"], "--steps must be a multiple of --epoch-steps (300)"),
         (["--physics", "slow"], "--physics must be one of brax, fast"),
         (["--delta", "abc"], "--delta takes float values separated by commas"),
+        (["--time-limit", "60", "--no-checkpoint-buffer"], "--time-limit stops a run to be continued with --resume"),
     ],
 )
 def test_bad_options_give_one_line_errors(options, fragment, capsys, tmp_path):
@@ -120,4 +121,8 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
     assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
                  "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(short)]) == 0
     assert main(["--resume", str(short), "--steps", "400"]) == 0
+    assert len(pd.read_csv(short / "metrics.csv")) == 2
+    capsys.readouterr()
+    assert main(["--resume", str(short)]) == 0  # finished: nothing to train, and it says so
+    assert f"{short} is already complete: all 2 epochs are done" in capsys.readouterr().out
     assert len(pd.read_csv(short / "metrics.csv")) == 2

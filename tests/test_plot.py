@@ -47,6 +47,12 @@ def test_plot_writes_every_figure(run_dir, tmp_path, capsys):
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_plot_without_run_directories_says_what_it_needs(capsys):
+    assert plot_main([]) == 2
+    assert capsys.readouterr().err.strip() == ("error: give one or more run directories: "
+                                               "python -m jtroac.plot RUN_DIR [RUN_DIR ...]")
+
+
 def test_plot_rejects_a_directory_without_metrics(tmp_path, capsys):
     assert plot_main([str(tmp_path), "--out", str(tmp_path / "f")]) == 2
     assert "is not a run directory" in capsys.readouterr().err
@@ -88,6 +94,17 @@ def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, 
         committed = f.read()
     tables = results.read_text().split("## hopper")[1].split("![returns]")[0]
     assert "| troac | 2876.2 +- 788.0 |" in tables and tables in committed
+
+
+def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, capsys):
+    argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path), "--time-limit", "60",
+            "--no-checkpoint-buffer"]
+    for extra in (["--check"], []):
+        assert reproduce.main(argv + extra) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == ("error: pendulum: --time-limit stops a run to be continued with --resume, which needs the "
+                       "replay buffers in the checkpoint: drop --no-checkpoint-buffer")
+    assert not os.path.exists(tmp_path / "pendulum")
 
 
 def test_the_table_of_one_seed_shows_no_spread(tmp_path):
