@@ -402,8 +402,8 @@ def main(argv=None):
                         help="jtroac algorithms to time one by one (the sweep is always sac,oac,troac x 5)")
     parser.add_argument("--sweep-envs", type=int, default=128, help="envs per agent of the reproduction's sweep")
     parser.add_argument("--profile-regimes", default=",".join(PROFILE_REGIMES),
-                        help=f"comma-separated, of {', '.join(PROFILE_REGIMES)}: the runs part profile traces, in order "
-                             "(one per process keeps one hang from taking the other)")
+                        help=f"comma-separated, of {', '.join(PROFILE_REGIMES)}: the runs part profile traces, "
+                             "in order (one per process keeps one hang from taking the other)")
     parser.add_argument("--out", default="bench-out")
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
@@ -413,7 +413,8 @@ def main(argv=None):
     regimes = [r for r in args.profile_regimes.split(",") if r]
     unknown = sorted(set(regimes) - set(PROFILE_REGIMES))
     if unknown or not regimes:
-        parser.error(f"--profile-regimes: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(PROFILE_REGIMES)}")
+        parser.error(f"--profile-regimes: unknown {', '.join(unknown) or 'none given'}; "
+                     f"choose from {', '.join(PROFILE_REGIMES)}")
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)

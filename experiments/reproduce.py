@@ -98,8 +98,8 @@ def summary_table(run_dir: str) -> str:
     steps = int(metrics["env_steps"].max())
     seeds = metrics["seed"].nunique()
     lines.append("")
-    lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min for all agents "
-                 f"of this environment (the last invocation's compile time included once) on {device}.")
+    lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min "
+                 f"for all agents of this environment (the last invocation's compile time included once) on {device}.")
     minutes = paper_length_minutes(metrics)
     if minutes is not None:
         lines.append(f"At the steady rate of these epochs, the paper's {PAPER_STEPS:,} env steps per agent would take "

@@ -325,7 +325,8 @@ def train(
                 "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
             )
         if start_epoch >= config.num_epochs:  # nothing to train: say so rather than compile and exit
-            log(f"{run_dir} is already complete: all {config.num_epochs} epochs are done (a larger --steps lengthens it)")
+            log(f"{run_dir} is already complete: all {config.num_epochs} epochs are done "
+                "(a larger --steps lengthens it)")
             return []
     prepared = prepare(config, agents, env)
     states, hparams = prepared.states, prepared.hparams

@@ -83,7 +83,8 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_an
     session = subprocess.Popen(["bash", SCRIPT, str(out)], env=env, stdout=subprocess.DEVNULL, start_new_session=True)
     try:
         # a poll of 10 minutes: its subprocess limit fails the test unless the failure ends it early
-        poll = subprocess.run(["bash", POLL, str(out), "600", str(tarball)], capture_output=True, text=True, timeout=120)
+        poll = subprocess.run(["bash", POLL, str(out), "600", str(tarball)], capture_output=True, text=True,
+                              timeout=120)
         assert poll.returncode == 0, poll.stderr
         assert "== poll: a stage failed" in poll.stdout
         assert "reproduce-halfcheetah: exit 1" in poll.stdout and "no module" in poll.stdout
@@ -113,7 +114,8 @@ def test_a_stage_stops_at_its_limit_and_the_session_goes_on(tmp_path):
     result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu"), "bench-ceiling", "bench-profile-brax"], env=env,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 1
-    assert "bench-ceiling (at most 1 s)" in result.stdout and "== bench-ceiling: stopped at its limit of 1 s" in result.stdout
+    assert "bench-ceiling (at most 1 s)" in result.stdout
+    assert "== bench-ceiling: stopped at its limit of 1 s" in result.stdout
     assert "bench-profile-brax: exit 124" in result.stdout  # the next stage ran, and stopped at the limit too
     assert (tmp_path / "gpu" / "bench-ceiling.rc").read_text().strip() == "124"
 

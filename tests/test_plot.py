@@ -97,8 +97,8 @@ def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, 
 
 
 def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, capsys):
-    argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path), "--time-limit", "60",
-            "--no-checkpoint-buffer"]
+    argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path),
+            "--time-limit", "60", "--no-checkpoint-buffer"]
     for extra in (["--check"], []):
         assert reproduce.main(argv + extra) == 2
         err = capsys.readouterr().err.strip()
