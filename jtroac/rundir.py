@@ -1,6 +1,8 @@
 """The run directory: config.json, metrics.csv (one row per epoch and agent), histograms.npz.
 
 Written after every epoch, so a run that stops early keeps everything up to its last epoch.
+Each file is written whole to a temporary file and renamed over the old one, so a run killed
+mid-write (SIGKILL, a machine taken back) leaves the previous epoch's files intact to resume from.
 """
 
 from __future__ import annotations
@@ -18,6 +20,14 @@ from jtroac.metrics import HISTOGRAM_BINS
 
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
 PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
+
+
+def write_atomically(path: str, write, binary: bool = False):
+    """write(f) into path.tmp, then rename it over path (atomic on POSIX)."""
+    tmp = path + ".tmp"
+    with open(tmp, "wb") if binary else open(tmp, "w", newline="") as f:
+        write(f)
+    os.replace(tmp, path)
 
 
 def hparams_dict(hparams) -> dict:
@@ -44,7 +54,7 @@ class RunWriter:
         self.agents = agents
         self.metrics_path = os.path.join(out, "metrics.csv")
         self.arrays = {name: [] for name in PER_EPOCH_ARRAYS}
-        self.columns = None
+        self.columns, self.rows = None, []
         os.makedirs(out, exist_ok=True)
         manifest = {
             "config": dataclasses.asdict(config),
@@ -57,8 +67,7 @@ class RunWriter:
             "date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),  # of this invocation
             **(extra or {}),
         }
-        with open(os.path.join(out, "config.json"), "w") as f:
-            json.dump(manifest, f, indent=2)
+        write_atomically(os.path.join(out, "config.json"), lambda f: json.dump(manifest, f, indent=2))
         if resume_epoch is not None:
             self._cut_back(resume_epoch)
         elif os.path.exists(self.metrics_path):
@@ -66,17 +75,13 @@ class RunWriter:
 
     def _cut_back(self, epochs: int):
         """Drops what epochs after the checkpoint wrote: the resumed run writes them again."""
-        rows = []
         if os.path.exists(self.metrics_path):
             with open(self.metrics_path, newline="") as f:
                 reader = csv.DictReader(f)
                 self.columns = reader.fieldnames
-                rows = [r for r in reader if int(r["epoch"]) < epochs]
+                self.rows = [r for r in reader if int(r["epoch"]) < epochs]
         if self.columns:
-            with open(self.metrics_path, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=self.columns)
-                writer.writeheader()
-                writer.writerows(rows)
+            self._write_metrics()
         path = os.path.join(self.out, "histograms.npz")
         if os.path.exists(path):
             saved = np.load(path)
@@ -85,23 +90,31 @@ class RunWriter:
 
     def write_epoch(self, rows: list[dict], summaries: dict):
         """Appends one epoch's rows (see `epoch_rows`) and rewrites the histograms."""
-        new = self.columns is None
-        if new:
+        if self.columns is None:
             self.columns = list(rows[0])
-        with open(self.metrics_path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.columns)
-            if new:
-                writer.writeheader()
-            writer.writerows(rows)
+        self.rows += rows
+        self._write_metrics()  # the whole file (a few hundred rows): a torn append could not be resumed
         for name in PER_EPOCH_ARRAYS:
             self.arrays[name].append(np.asarray(summaries[name]))
-        np.savez(
+        write_atomically(
             os.path.join(self.out, "histograms.npz"),
-            agents=np.array([a.name for a in self.agents]),
-            algos=np.array([a.algo for a in self.agents]),
-            bin_edges=np.linspace(-1.0, 1.0, HISTOGRAM_BINS + 1),
-            **{name: np.stack(values) for name, values in self.arrays.items()},
+            lambda f: np.savez(
+                f,
+                agents=np.array([a.name for a in self.agents]),
+                algos=np.array([a.algo for a in self.agents]),
+                bin_edges=np.linspace(-1.0, 1.0, HISTOGRAM_BINS + 1),
+                **{name: np.stack(values) for name, values in self.arrays.items()},
+            ),
+            binary=True,
         )
+
+    def _write_metrics(self):
+        def write(f):
+            writer = csv.DictWriter(f, fieldnames=self.columns)
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+        write_atomically(self.metrics_path, write)
 
 
 def epoch_rows(agents, epoch: int, env_steps: int, timing: dict, summaries: dict) -> list[dict]:
