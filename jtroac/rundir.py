@@ -89,7 +89,7 @@ class RunWriter:
                 self.arrays[name] = list(saved[name][:epochs])
 
     def write_epoch(self, rows: list[dict], summaries: dict):
-        """Appends one epoch's rows (see `epoch_rows`) and rewrites the histograms."""
+        """Adds one epoch's rows (see `epoch_rows`), then rewrites metrics.csv and the histograms."""
         if self.columns is None:
             self.columns = list(rows[0])
         self.rows += rows

@@ -14,14 +14,29 @@ from jtroac.cli import ALGOS
 SCRIPT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "gpu_session.sh")
 
 
-def recorded_commands(tmp_path) -> tuple[list[list[str]], str]:
-    bin_dir, calls = tmp_path / "bin", tmp_path / "calls.txt"
+POLL = os.path.join(os.path.dirname(SCRIPT), "gpu_poll.sh")
+
+
+def fake_bin(tmp_path, python3_body: str) -> dict:
+    """PATH with a python3 and nvidia-smi that run `python3_body` (sh) instead."""
+    bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
-    for name in ("python3", "nvidia-smi"):
-        fake = bin_dir / name
-        fake.write_text(f'#!/bin/sh\necho "{name} $*" >> {calls}\n')
-        fake.chmod(0o755)
-    env = dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
+    for name, body in (("python3", python3_body), ("nvidia-smi", "exit 0")):
+        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
+        (bin_dir / name).chmod(0o755)
+    return dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
+
+
+def wait_until(condition, seconds: float = 10.0) -> bool:
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return condition()
+
+
+def recorded_commands(tmp_path) -> tuple[list[list[str]], str]:
+    calls = tmp_path / "calls.txt"
+    env = fake_bin(tmp_path, f'echo "python3 $*" >> {calls}')
     result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu")], env=env, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
     lines = calls.read_text().splitlines()
@@ -53,19 +68,6 @@ def test_a_stage_that_does_not_exist_is_refused(tmp_path):
     assert "unknown stage 'reproduce-everything'" in result.stdout
 
 
-POLL = os.path.join(os.path.dirname(SCRIPT), "gpu_poll.sh")
-
-
-def fake_bin(tmp_path, python3_body: str) -> dict:
-    """PATH with a python3 and nvidia-smi that run `python3_body` (sh) instead."""
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    for name, body in (("python3", python3_body), ("nvidia-smi", "exit 0")):
-        (bin_dir / name).write_text(f"#!/bin/sh\n{body}\n")
-        (bin_dir / name).chmod(0o755)
-    return dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}")
-
-
 def gone(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/status") as status:
@@ -90,18 +92,11 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_an
         assert "reproduce-halfcheetah: exit 1" in poll.stdout and "no module" in poll.stdout
         listed = subprocess.run(["tar", "tzf", str(tarball)], capture_output=True, text=True, check=True).stdout
         assert "gpu/session.log" in listed and "gpu/reproduce-halfcheetah.log" in listed
-        for _ in range(100):  # until the first bench stage runs
-            if pids.exists() and pids.read_text().strip():
-                break
-            time.sleep(0.1)
+        assert wait_until(lambda: pids.exists() and pids.read_text().strip())  # the first bench stage runs
         stage = int(pids.read_text().split()[0])
         session.terminate()  # SIGTERM, as `kill $(cat OUT/session.pid)`
         assert session.wait(timeout=30) == 143
-        for _ in range(100):
-            if gone(stage):
-                break
-            time.sleep(0.1)
-        assert gone(stage), "the stage outlived its session"
+        assert wait_until(lambda: gone(stage)), "the stage outlived its session"
         assert not (out / "session.pid").exists()
     finally:
         if session.poll() is None:
