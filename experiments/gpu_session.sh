@@ -21,7 +21,7 @@ set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" reproduce-halfcheetah reproduce-ant bench-profile-brax bench-profile-paper reproduce-hopper-fast reproduce-hopper-256 bench-ceiling bench-xla bench-paper bench-brax bench-more reproduce-hopper reproduce-all "
+stages=" reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper-256 bench-ceiling bench-xla bench-profile-brax bench-paper bench-brax bench-more reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -68,22 +68,20 @@ fi
 
 reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128
            --out "$out/reproduce" --no-checkpoint-buffer)
-# What no lease has measured yet comes first (docs/benchmarks.md, "seventh session"); the stages
+# What no lease has measured yet comes first (docs/benchmarks.md, "eighth session"); the stages
 # measured before follow, so a longer lease measures them again beside the rest. Limits are about
 # twice a stage's expected time.
 # Issue 5: the two environments not reproduced yet (about 5 minutes each).
 stage reproduce-halfcheetah 720 "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
 stage reproduce-ant 720 "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
-# Issue 4: a profile of a training epoch at Brax's settings, then in the paper's regime, for the
-# explanation of where the time goes (the traces stay on the machine: too large to bring back).
-# It hung once (sixth session: 12 minutes, no output, the GPU idle), hence a limit of its own
-# and one process per regime, so that a hang takes only one. It comes before the other issue 4
-# stages because the explanation issue 4 asks for needs it, and no lease has produced one.
-# Without command buffers (CUDA graphs): inside one, a kernel's trace event names the command
-# buffer, not the instruction that launched it, and the phases could not be told apart.
+# Issue 4: a profile of a training epoch in the paper's regime, for the explanation of where the
+# time goes (the one at Brax's settings, bench-profile-brax below, came back in the eighth
+# session; the traces stay on the machine: too large to bring back). It hung once (sixth
+# session: 12 minutes, no output, the GPU idle), hence a limit of its own and one process per
+# regime, so that a hang takes only one. Without command buffers (CUDA graphs): inside one, a
+# kernel's trace event names the command buffer, not the instruction that launched it, and the
+# phases could not be told apart.
 no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
-stage bench-profile-brax 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes brax \
-  --out "$out/bench-profile-brax"
 stage bench-profile-paper 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes paper \
   --out "$out/bench-profile-paper"
 # Issue 4: what physics fast does to returns, hopper at the same budget as reproduce-hopper.
@@ -102,6 +100,9 @@ stage bench-ceiling 420 python3 experiments/bench.py --parts ceiling --out "$out
 # jtroac with bench-paper's and bench-brax's on the same machine).
 stage bench-xla 900 env XLA_FLAGS="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL" \
   python3 experiments/bench.py --parts paper,brax --algos sac --out "$out/bench-xla"
+# Issue 4: the profile at Brax's settings again (about 2.5 minutes; docs/runs/bench-2026-12-14-h200-c).
+stage bench-profile-brax 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes brax \
+  --out "$out/bench-profile-brax"
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
