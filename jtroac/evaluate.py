@@ -1,7 +1,9 @@
 """Roll out a saved policy on its own: python -m jtroac.evaluate RUN_DIR.
 
 Loads only the actors' parameters from the run's latest checkpoint (policy-only checkpoints,
---no-checkpoint-buffer, are enough) and prints each agent's deterministic returns.
+--no-checkpoint-buffer, are enough) and prints each agent's deterministic returns. With
+--physics, under other solver settings than the run trained with: a policy trained with
+--physics fast, rolled out in the env as Brax defines it, says what the cheaper physics cost.
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ class Args:
     """Episodes per agent, run as one batch (default: the run's --eval-episodes)."""
     seed: int = 12345
     """Seed of the evaluation episodes' start states."""
+    physics: Optional[str] = None
+    """Solver settings to roll out under, brax or fast (default: the run's own)."""
 
 
-def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345):
+def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None):
     """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies."""
     from jtroac import checkpoint
     from jtroac.rundir import load_config
@@ -37,6 +41,8 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345):
     config, agents = load_config(run_dir)
     if episodes is not None:
         config = dataclasses.replace(config, eval_episodes=episodes)
+    if physics is not None:
+        config = dataclasses.replace(config, physics=physics)
     mngr = checkpoint.manager(run_dir, read_only=True)
     step = checkpoint.latest(mngr)
     if step is None:
@@ -55,12 +61,18 @@ def main(argv=None) -> int:
     if not os.path.exists(os.path.join(args.run_dir, "config.json")):
         print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
         return 2
+    from jtroac.envs import PHYSICS
+
+    if args.physics is not None and args.physics not in PHYSICS:
+        print(f"error: --physics must be one of {', '.join(PHYSICS)}, got {args.physics!r}", file=sys.stderr)
+        return 2
     try:
-        returns, step = evaluate(args.run_dir, args.episodes, args.seed)
+        returns, step = evaluate(args.run_dir, args.episodes, args.seed, args.physics)
     except FileNotFoundError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    print(f"policies after epoch {step} of {args.run_dir}")
+    physics = f" under --physics {args.physics}" if args.physics else ""
+    print(f"policies after epoch {step} of {args.run_dir}{physics}")
     for name, values in returns.items():
         print(f"{name}: return {values.mean():.1f} +- {values.std():.1f} over {len(values)} episodes")
     return 0

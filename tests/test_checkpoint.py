@@ -95,6 +95,21 @@ def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
     assert "sac-seed0: return" in out and "troac-seed0: return" in out and "over 3 episodes" in out
 
 
+def test_a_saved_policy_evaluates_under_other_physics_and_unknown_physics_is_named(small_run, capsys, monkeypatch):
+    import jtroac.train
+    from jtroac.evaluate import main as evaluate_main
+
+    asked = []
+    make_env = jtroac.train.make_env
+    monkeypatch.setattr(jtroac.train, "make_env", lambda name, physics: asked.append(physics) or make_env(name, physics))
+    assert evaluate_main([str(small_run), "--episodes", "2", "--physics", "fast"]) == 0
+    assert asked and set(asked) == {"fast"}  # the run trained with brax; the rollout used what was asked
+    assert "under --physics fast" in capsys.readouterr().out
+    assert evaluate_main([str(small_run), "--physics", "slow"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: --physics must be one of brax, fast, got 'slow'"
+
+
 def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):
     out, full = tmp_path / "light", tmp_path / "full"
     # a full buffer of 2 agents x 2000 rows x 9 floats: 144 kB raw; what tensorstore's compression
