@@ -19,7 +19,7 @@ from jtroac.evaluate import evaluate
 from jtroac.train import TIMING, Diverged, main, train
 
 RUN = [
-    "--algo", "sac,troac", "--env", "pendulum", "--steps", "8000", "--epoch-steps", "2000", "--warmup", "500",
+    "--algo", "sac,troac", "--env", "pendulum", "--steps", "6000", "--epoch-steps", "2000", "--warmup", "500",
     "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "50", "--eval-episodes", "2",
     "--checkpoint-every", "1",
 ]
@@ -40,12 +40,13 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     reference = cli(*RUN, "--out", str(whole))
     victim = cli(*RUN, "--out", str(killed))
-    second = killed / "checkpoints" / "2"
+    first = killed / "checkpoints" / "1"
     deadline = time.time() + 300
-    while not second.exists() and victim.poll() is None and time.time() < deadline:
+    while not first.exists() and victim.poll() is None and time.time() < deadline:
         time.sleep(0.05)
-    assert second.exists(), victim.communicate()[0]
-    time.sleep(0.5)  # into epoch 3 (an epoch takes a few seconds here)
+    assert first.exists(), victim.communicate()[0]
+    time.sleep(0.5)  # into epoch 2 of 3 (an epoch takes a few seconds here)
+    assert victim.poll() is None, "the run ended before it could be killed"
     victim.send_signal(signal.SIGKILL)
     victim.wait()
     assert reference.wait(timeout=300) == 0, reference.communicate()[0]
@@ -55,7 +56,7 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     assert resumed.returncode == 0, output
     assert "resumed from the checkpoint after epoch" in output
     expected, got = learning_metrics(whole), learning_metrics(killed)
-    assert len(got) == 4 * 2
+    assert len(got) == 3 * 2
     pd.testing.assert_frame_equal(expected, got)
     a, b = np.load(whole / "histograms.npz"), np.load(killed / "histograms.npz")
     np.testing.assert_array_equal(a["action_histogram"], b["action_histogram"])
