@@ -21,7 +21,7 @@ set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper-256 bench-ceiling bench-xla bench-profile-brax bench-paper bench-brax bench-more reproduce-hopper reproduce-all "
+stages=" reproduce-hopper-256 bench-ceiling bench-xla bench-profile-brax bench-paper bench-brax bench-more reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -68,25 +68,15 @@ fi
 
 reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 --num-envs 128
            --out "$out/reproduce" --no-checkpoint-buffer)
-# What no lease has measured yet comes first (docs/benchmarks.md, "eighth session"); the stages
+# The profiles run without command buffers (CUDA graphs): inside one, a kernel's trace event
+# names the command buffer, not the instruction that launched it, and the phases could not be
+# told apart. A profile hung once (sixth session: 12 minutes, no output, the GPU idle), hence a
+# limit of its own and one process per regime, so that a hang takes only one. The traces stay
+# on the machine: too large to bring back.
+no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
+# What no lease has measured yet comes first (docs/benchmarks.md, "ninth session"); the stages
 # measured before follow, so a longer lease measures them again beside the rest. Limits are about
 # twice a stage's expected time.
-# Issue 5: the two environments not reproduced yet (about 5 minutes each).
-stage reproduce-halfcheetah 720 "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
-stage reproduce-ant 720 "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
-# Issue 4: a profile of a training epoch in the paper's regime, for the explanation of where the
-# time goes (the one at Brax's settings, bench-profile-brax below, came back in the eighth
-# session; the traces stay on the machine: too large to bring back). It hung once (sixth
-# session: 12 minutes, no output, the GPU idle), hence a limit of its own and one process per
-# regime, so that a hang takes only one. Without command buffers (CUDA graphs): inside one, a
-# kernel's trace event names the command buffer, not the instruction that launched it, and the
-# phases could not be told apart.
-no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
-stage bench-profile-paper 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes paper \
-  --out "$out/bench-profile-paper"
-# Issue 4: what physics fast does to returns, hopper at the same budget as reproduce-hopper.
-stage reproduce-hopper-fast 540 "${reproduce[@]}" --envs hopper --physics fast --out "$out/reproduce-fast" \
-  --results "$out/docs-hopper-fast/results.md"
 # Issue 4's 15-minute target: 128 envs with an evaluation every 64k steps extrapolated to 15.1
 # min; twice the envs (half the physics steps per env step) and half the evaluations.
 stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
@@ -112,6 +102,16 @@ stage bench-brax 1080 python3 experiments/bench.py --parts brax,fast --algos sac
 # Issue 4: the learner alone (1 and 15 agents) and TROAC's search alone (measured in the sixth
 # session: docs/runs/bench-2026-12-14-h200-b).
 stage bench-more 480 python3 experiments/bench.py --parts learner,search --out "$out/bench-more"
+# Issue 5: halfcheetah and ant (about 5 minutes each on an H100; docs/runs/reproduce, ninth session).
+stage reproduce-halfcheetah 720 "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
+stage reproduce-ant 720 "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
+# Issue 4: a profile of a training epoch in the paper's regime (docs/runs/bench-2026-12-15-h100).
+stage bench-profile-paper 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes paper \
+  --out "$out/bench-profile-paper"
+# Issue 4: what physics fast does to returns, hopper at the same budget as reproduce-hopper
+# (docs/runs/reproduce-fast, ninth session).
+stage reproduce-hopper-fast 540 "${reproduce[@]}" --envs hopper --physics fast --out "$out/reproduce-fast" \
+  --results "$out/docs-hopper-fast/results.md"
 # Issue 5: hopper again (about 4.5 minutes), then one results.md of all three (finished ones skipped).
 stage reproduce-hopper 540 "${reproduce[@]}" --envs hopper --results "$out/docs-hopper/results.md"
 stage reproduce-all 600 "${reproduce[@]}" --envs hopper,halfcheetah,ant --results "$out/docs/results.md"

@@ -100,9 +100,9 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_an
         result = poll(out, tarball)
         assert result.returncode == 0, result.stderr
         assert "== poll: a stage failed" in result.stdout
-        assert "reproduce-halfcheetah: exit 1" in result.stdout and "no module" in result.stdout
+        assert "reproduce-hopper-256: exit 1" in result.stdout and "no module" in result.stdout
         listed = packed(tarball)
-        assert "gpu/session.log" in listed and "gpu/reproduce-halfcheetah.log" in listed
+        assert "gpu/session.log" in listed and "gpu/reproduce-hopper-256.log" in listed
         assert wait_until(lambda: pids.exists() and pids.read_text().strip())  # the first bench stage runs
         stage = int(pids.read_text().split()[0])
         session.terminate()  # SIGTERM, as `kill $(cat OUT/session.pid)`
@@ -119,13 +119,13 @@ def test_a_poll_returns_when_a_stage_ends_so_its_results_come_back_while_the_nex
     # reproduce.py succeeds at once, every bench runs for a minute
     env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; experiments/reproduce.py) echo trained; exit 0;; esac; sleep 60')
     out, tarball = tmp_path / "gpu", tmp_path / "gpu.tgz"
-    session = subprocess.Popen(["bash", SCRIPT, str(out), "reproduce-ant", "bench-ceiling"], env=env,
+    session = subprocess.Popen(["bash", SCRIPT, str(out), "reproduce-hopper-256", "bench-ceiling"], env=env,
                                stdout=subprocess.DEVNULL, start_new_session=True)
     try:
         result = poll(out, tarball)
-        assert "== poll: a stage ended" in result.stdout and "reproduce-ant: exit 0" in result.stdout
+        assert "== poll: a stage ended" in result.stdout and "reproduce-hopper-256: exit 0" in result.stdout
         assert session.poll() is None  # bench-ceiling still runs
-        assert "gpu/reproduce-ant.log" in packed(tarball)
+        assert "gpu/reproduce-hopper-256.log" in packed(tarball)
     finally:
         os.killpg(session.pid, 15)
         session.wait(timeout=30)

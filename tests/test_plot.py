@@ -88,12 +88,16 @@ def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, 
     shutil.copytree(os.path.join(DOCS, "runs", "reproduce"), tmp_path / "runs")
     monkeypatch.setattr(reproduce, "train", lambda *a, **k: pytest.fail("a finished run was trained again"))
     results = tmp_path / "results.md"
-    assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128",
+    envs = ["hopper", "halfcheetah", "ant"]
+    assert reproduce.main(["--envs", ",".join(envs), "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128",
                            "--out", str(tmp_path / "runs"), "--results", str(results), "--no-checkpoint-buffer"]) == 0
     with open(os.path.join(DOCS, "results.md")) as f:
         committed = f.read()
-    tables = results.read_text().split("## hopper")[1].split("![returns]")[0]
-    assert "| troac | 2876.2 +- 788.0 |" in tables and tables in committed
+    written = results.read_text()
+    for env in envs:
+        table = written.split(f"## {env}\n")[1].split("![returns]")[0]
+        assert table in committed, env
+    assert "| troac | 2876.2 +- 788.0 |" in written and "| troac | 6323.6 +- 2429.7 |" in written
 
 
 def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, capsys):
