@@ -96,8 +96,9 @@ def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, 
     written = results.read_text()
     for env in envs:
         table = written.split(f"## {env}\n")[1].split("![returns]")[0]
-        assert table in committed, env
-    assert "| troac | 2876.2 +- 788.0 |" in written and "| troac | 6323.6 +- 2429.7 |" in written
+        assert f"## {env}\n{table}" in committed, env
+    for row in ("| troac | 2876.2 +- 788.0 |", "| troac | 6323.6 +- 2429.7 |", "| troac | 690.2 +- 141.3 |"):
+        assert row in written
 
 
 def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, capsys):
