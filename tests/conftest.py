@@ -1,7 +1,8 @@
 """Shared test setup: experiments/ on the import path (for the tests of bench.py and
-reproduce.py); one persistent compilation cache for the whole session, so that the tests
-and CLI subprocesses that compile the same programs (those of a second or more: JAX's
-threshold) compile each once; and the MJX smoke runs started with the session, their tests last."""
+reproduce.py); XLA's CPU optimisations lowered; one persistent compilation cache for the whole
+session, so that the tests and CLI subprocesses that compile the same programs (those of a
+second or more: JAX's threshold) compile each once; and the MJX smoke runs started with the
+session, their tests last."""
 
 import atexit
 import os
@@ -12,6 +13,12 @@ import tempfile
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+# XLA's CPU backend optimisations lowered, unless XLA_FLAGS is set: compiling dominates the
+# suite's tiny programs, and this cuts the whole suite by about a third on two cores (the
+# pendulum learning test, the one that runs long, is about twice as slow). Set before jax is
+# imported, and inherited by the subprocesses the tests start.
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+os.environ.setdefault("XLA_FLAGS", FAST_COMPILE)
 # A fresh directory per session, removed at its end; set before jax is imported, and inherited
 # by the subprocesses the tests start.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:

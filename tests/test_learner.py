@@ -190,15 +190,19 @@ def test_tanh_gaussian_density_matches_finite_difference_of_the_cdf():
 
 
 def test_tanh_gaussian_log_prob_is_finite_where_tanh_saturates():
-    # u ~ 10: 1 - tanh(u)**2 underflows to 0 in float32; the stable form gives 2 (log 2 - u - softplus(-2u)).
-    mu, std = jnp.array([10.0]), jnp.array([1e-3])
-    action, log_prob = networks.tanh_gaussian_sample(jax.random.PRNGKey(14), mu, std)
-    assert float(action[0]) == 1.0  # tanh saturates in float32
+    # u ~ 10: 1 - tanh(u)**2 is lost to float32 rounding (0, or a few ulps where XLA's CPU
+    # optimisations are lowered, as in tests/conftest.py); the stable form keeps
+    # log|det| = 2 (log 2 - u - softplus(-2u)).
+    mu, std, key = 10.0, 1e-3, jax.random.PRNGKey(14)
+    action, log_prob = networks.tanh_gaussian_sample(key, jnp.array([mu]), jnp.array([std]))
+    assert float(action[0]) >= 1.0 - 3e-7  # within a few ulps of the limit
+    # the exact value in float64, from the same normal draw the sample makes
+    eps = float(jax.random.normal(key, (1,), jnp.float32)[0])
+    u = mu + std * eps
+    log_det = 2 * (math.log(2) - u - math.log1p(math.exp(-2 * u)))
+    expected = -0.5 * eps**2 - math.log(std) - 0.5 * math.log(2 * math.pi) - log_det
     assert np.isfinite(float(log_prob))
-    # log N(u; 10, 1e-3) = -eps**2 / 2 - log(1e-3) - log(2 pi) / 2 and log|det| = 2 (log 2 - u - softplus(-2u)),
-    # with u = 10 + 1e-3 eps: for |eps| < 5 the log-prob lies within [upper - 12.5, upper].
-    upper = -math.log(1e-3) - 0.5 * math.log(2 * math.pi) - 2 * (math.log(2) - 10.005)
-    assert upper - 12.5 < float(log_prob) <= upper
+    np.testing.assert_allclose(float(log_prob), expected, atol=1e-3)
 
 
 def test_tanh_gaussian_sample_is_reparameterised():

@@ -17,11 +17,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import FAST_COMPILE
 from jtroac.envs import MJX_ENVS
 
 SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else ("hopper", "ant")
 
-FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 STEPS, WARMUP = 40, 20
 
 
