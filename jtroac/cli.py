@@ -128,6 +128,11 @@ def _check(condition: bool, message: str):
         raise UsageError(message)
 
 
+def check_physics(physics: str):
+    """--physics names one of the solver settings of jtroac.envs (the trainer's and evaluate's)."""
+    _check(physics in PHYSICS, f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
+
+
 def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
     """A run stopped by its time limit is continued from its checkpoint, which needs the buffers."""
     _check(
@@ -183,7 +188,7 @@ def agents(args: Args) -> list[Agent]:
 def config(args: Args) -> Config:
     """The static configuration, validated."""
     _check(args.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {args.env!r}")
-    _check(args.physics in PHYSICS, f"--physics must be one of {', '.join(PHYSICS)}, got {args.physics!r}")
+    check_physics(args.physics)
     _check(args.num_envs >= 1, f"--num-envs must be >= 1, got {args.num_envs}")
     _check(args.utd > 0, f"--utd must be > 0, got {args.utd:g}")
     updates = args.num_envs * args.utd

@@ -61,10 +61,13 @@ def main(argv=None) -> int:
     if not os.path.exists(os.path.join(args.run_dir, "config.json")):
         print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
         return 2
-    from jtroac.envs import PHYSICS
+    from jtroac import cli
 
-    if args.physics is not None and args.physics not in PHYSICS:
-        print(f"error: --physics must be one of {', '.join(PHYSICS)}, got {args.physics!r}", file=sys.stderr)
+    try:
+        if args.physics is not None:
+            cli.check_physics(args.physics)
+    except cli.UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
         return 2
     try:
         returns, step = evaluate(args.run_dir, args.episodes, args.seed, args.physics)
