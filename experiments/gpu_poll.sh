@@ -14,9 +14,9 @@ out=$1 seconds=$2 tarball=$3
 # stage failing in the session's first second is not missed.
 start=$(mktemp)
 trap 'rm -f "$start"' EXIT
-# session.pid lives as long as the session (a session started just now writes it within a second);
-# session.log stays after it
-for _ in $(seq 10); do [ -e "$out/session.pid" ] && break; sleep 1; done
+# session.pid lives as long as the session (a session started just now writes it within a second;
+# JTROAC_POLL_START_WAIT seconds, 10 unless set, are allowed for it); session.log stays after it
+for _ in $(seq "${JTROAC_POLL_START_WAIT:-10}"); do [ -e "$out/session.pid" ] && break; sleep 1; done
 [ -e "$out/session.pid" ] || [ -e "$out/session.log" ] || { echo "no session in $out: start experiments/gpu_session.sh first"; exit 2; }
 since=$start
 [ -e "$out/.last-poll" ] && since=$out/.last-poll

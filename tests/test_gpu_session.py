@@ -152,7 +152,8 @@ def test_the_session_puts_the_repository_and_the_wheels_on_the_path_itself(tmp_p
         assert line.split(":")[:2] == [repo, "/tmp/site"]
 
 
-def test_a_poll_of_a_finished_session_returns_at_once_and_a_missing_one_is_named(tmp_path):
+def test_a_poll_of_a_finished_session_returns_at_once_and_a_missing_one_is_named(tmp_path, monkeypatch):
+    monkeypatch.setenv("JTROAC_POLL_START_WAIT", "1")  # the poll waits this long for a session to start
     env = fake_bin(tmp_path, "exit 0")
     out = tmp_path / "gpu"
     subprocess.run(["bash", SCRIPT, str(out), "bench-ceiling"], env=env, check=True, capture_output=True)
