@@ -1,12 +1,14 @@
 """Shared test setup: experiments/ on the import path (for the tests of bench.py and
 reproduce.py); XLA's CPU optimisations lowered; one persistent compilation cache for the whole
 session, so that the tests and CLI subprocesses that compile the same programs (those of a
-second or more: JAX's threshold) compile each once; and the MJX smoke runs started with the
-session, their tests last."""
+second or more: JAX's threshold) compile each once, shared by pytest-xdist's workers; and the
+MJX smoke runs started with the session, their tests last."""
 
 import atexit
 import os
+import pathlib
 import shutil
+import signal
 import sys
 import tempfile
 
@@ -27,6 +29,24 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     atexit.register(shutil.rmtree, os.environ["JAX_COMPILATION_CACHE_DIR"], True)
 
 SMOKE_FILE = "test_mjx_smoke.py"
+# Where the MJX smoke runs write: one directory for the controller and every pytest-xdist worker
+# (they inherit the variable), removed by the process that made it.
+SMOKE_DIR_VAR = "JTROAC_TEST_MJX_DIR"
+if SMOKE_DIR_VAR not in os.environ:
+    os.environ[SMOKE_DIR_VAR] = tempfile.mkdtemp(prefix="jtroac-test-mjx-")
+    atexit.register(shutil.rmtree, os.environ[SMOKE_DIR_VAR], True)
+smoke_runs = []  # the processes this process started
+
+
+def start_smoke_runs(test_ids):
+    """Starts the MJX smoke runs, once, if any of their tests is among `test_ids`. Called where
+    the tests to run are first known and the session lasts longest: after collection without
+    xdist, and in xdist's controller (not a worker) when a worker has collected."""
+    if smoke_runs or not any(SMOKE_FILE in test_id for test_id in test_ids):
+        return
+    import test_mjx_smoke  # tests/ is on the path: this file's directory
+
+    smoke_runs.extend(test_mjx_smoke.start_runs(pathlib.Path(os.environ[SMOKE_DIR_VAR])))
 
 
 def pytest_collection_modifyitems(items):
@@ -35,13 +55,19 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: item.path.name == SMOKE_FILE)  # a stable sort keeps the rest in order
 
 
-@pytest.fixture(scope="session", autouse=True)
-def mjx_smoke_runs(request, tmp_path_factory):
-    """{env: (process, run dir, log)} of tests/test_mjx_smoke.py, started before the first test
-    when any of its tests is selected; empty otherwise."""
-    smoke = [item for item in request.session.items if item.path.name == SMOKE_FILE]
-    started = smoke[0].module.start_runs(tmp_path_factory.mktemp("mjx")) if smoke else {}
-    yield started
-    for process, _, log in started.values():
-        process.kill()
-        log.close()
+def pytest_collection_finish(session):
+    if not hasattr(session.config, "workerinput"):  # not an xdist worker: the controller starts them
+        start_smoke_runs([item.nodeid for item in session.items])
+
+
+@pytest.hookimpl(optionalhook=True)  # a hook of pytest-xdist's: unknown without it
+def pytest_xdist_node_collection_finished(node, ids):
+    start_smoke_runs(ids)
+
+
+def pytest_sessionfinish(session):
+    if hasattr(session.config, "workerinput"):
+        return
+    for process in smoke_runs:  # still running only if the session stopped early
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
