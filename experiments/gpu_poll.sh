@@ -10,10 +10,11 @@
 set -u
 out=$1 seconds=$2 tarball=$3
 # Stages whose exit codes or logs are newer than this ran since the last poll (its mark in
-# OUT_DIR), or, at the first poll, since this one began: taken before anything else, so that a
-# stage failing in the session's first second is not missed.
+# OUT_DIR). At the first poll every stage counts (a mark from 1970): a stage that failed before
+# this poll began, in the session's first moments, is reported, not missed.
 start=$(mktemp)
 trap 'rm -f "$start"' EXIT
+touch -d @0 "$start"
 # session.pid lives as long as the session (a session started just now writes it within a second;
 # JTROAC_POLL_START_WAIT seconds, 10 unless set, are allowed for it); session.log stays after it
 for _ in $(seq "${JTROAC_POLL_START_WAIT:-10}"); do [ -e "$out/session.pid" ] && break; sleep 1; done

@@ -115,6 +115,22 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_an
             session.wait()
 
 
+def test_the_first_poll_reports_a_stage_that_failed_before_it_began(tmp_path):
+    # reproduce.py fails at once, every bench runs for a minute; the poll starts only after the
+    # failure, as it may when the session's first stage fails in its first moments
+    env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; experiments/reproduce.py) exit 1;; esac; sleep 60')
+    out = tmp_path / "gpu"
+    session = subprocess.Popen(["bash", SCRIPT, str(out)], env=env, stdout=subprocess.DEVNULL, start_new_session=True)
+    try:
+        assert wait_until(lambda: (out / "reproduce-hopper-256.rc").exists())
+        result = poll(out, tmp_path / "gpu.tgz", timeout=60)  # within a minute: before the bench stage ends
+        assert "== poll: a stage failed" in result.stdout and "reproduce-hopper-256: exit 1" in result.stdout
+    finally:
+        if session.poll() is None:
+            os.killpg(session.pid, 9)
+            session.wait()
+
+
 def test_a_poll_returns_when_a_stage_ends_so_its_results_come_back_while_the_next_runs(tmp_path):
     # reproduce.py succeeds at once, every bench runs for a minute
     env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; experiments/reproduce.py) echo trained; exit 0;; esac; sleep 60')
