@@ -558,9 +558,10 @@ def main(argv=None):
         jtroac_algos("brax settings, physics fast", brax_like, "sac-128-fast", "sac-128", "brax-128",
                      epoch_steps=args.epoch_steps, physics="fast")
     if "xla" in parts:  # jtroac alone under each of XLA_VARIANTS, the first the others' baseline
+        paper_epochs = dict(paper, epoch_steps=args.paper_epoch_steps)
         for run_algos, seeds, label, settings in (
-                ("sac", 1, "paper regime", dict(paper, epoch_steps=args.paper_epoch_steps)),
-                ("sac,oac,troac", 5, "sweep, paper regime", dict(paper, epoch_steps=args.paper_epoch_steps)),
+                ("sac", 1, "paper regime", paper_epochs),
+                ("sac,oac,troac", 5, "sweep, paper regime", paper_epochs),
                 ("sac", 1, "brax hopper settings", dict(brax_like, epoch_steps=args.epoch_steps))):
             for i, (name, options) in enumerate(XLA_VARIANTS.items()):
                 result = jtroac_run(args.env, run_algos, seeds, f"{label}, {name}", compiler_options=options, **settings)

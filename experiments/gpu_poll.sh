@@ -12,14 +12,14 @@ out=$1 seconds=$2 tarball=$3
 # Stages whose exit codes or logs are newer than this ran since the last poll (its mark in
 # OUT_DIR). At the first poll every stage counts (a mark from 1970): a stage that failed before
 # this poll began, in the session's first moments, is reported, not missed.
-start=$(mktemp)
-trap 'rm -f "$start"' EXIT
-touch -d @0 "$start"
+first_mark=$(mktemp)
+trap 'rm -f "$first_mark"' EXIT
+touch -d @0 "$first_mark"
 # session.pid lives as long as the session (a session started just now writes it within a second;
 # JTROAC_POLL_START_WAIT seconds, 10 unless set, are allowed for it); session.log stays after it
 for _ in $(seq "${JTROAC_POLL_START_WAIT:-10}"); do [ -e "$out/session.pid" ] && break; sleep 1; done
 [ -e "$out/session.pid" ] || [ -e "$out/session.log" ] || { echo "no session in $out: start experiments/gpu_session.sh first"; exit 2; }
-since=$start
+since=$first_mark
 [ -e "$out/.last-poll" ] && since=$out/.last-poll
 running() { kill -0 "$(cat "$out/session.pid" 2> /dev/null)" 2> /dev/null; }
 ended_since() { find "$out" -maxdepth 1 -name '*.rc' -newer "$since" | grep -q .; }

@@ -55,8 +55,12 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: item.path.name == SMOKE_FILE)  # a stable sort keeps the rest in order
 
 
+def is_xdist_worker(config) -> bool:
+    return hasattr(config, "workerinput")
+
+
 def pytest_collection_finish(session):
-    if not hasattr(session.config, "workerinput"):  # not an xdist worker: the controller starts them
+    if not is_xdist_worker(session.config):  # xdist's workers leave the runs to its controller
         start_smoke_runs([item.nodeid for item in session.items])
 
 
@@ -66,7 +70,7 @@ def pytest_xdist_node_collection_finished(node, ids):
 
 
 def pytest_sessionfinish(session):
-    if hasattr(session.config, "workerinput"):
+    if is_xdist_worker(session.config):
         return
     for process in smoke_runs:  # still running only if the session stopped early
         if process.poll() is None:

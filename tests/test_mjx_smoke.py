@@ -44,7 +44,7 @@ def start_runs(root):
         ]
         # the exit code written after the log is closed, and renamed into place: a test that
         # sees ENV.rc reads a whole code and a whole log
-        shell = 'name=$1; shift; "$@" > "$name.log" 2>&1; echo $? > "$name.rc.tmp"; mv "$name.rc.tmp" "$name.rc"'
+        shell = 'run=$1; shift; "$@" > "$run.log" 2>&1; echo $? > "$run.rc.tmp"; mv "$run.rc.tmp" "$run.rc"'
         started.append(subprocess.Popen(["bash", "-c", shell, "bash", str(root / name), *cmd], env=env_vars,
                                         start_new_session=True))  # a process group: killed with its child
     return started
