@@ -5,10 +5,9 @@ runs as one CLI process, with XLA's CPU backend optimisations lowered: that cuts
 and these runs are 40 steps long. tests/conftest.py starts the processes when the session
 starts (in xdist's controller, when workers run the tests) and runs these tests last, so the
 compiles overlap the rest of the suite; the tests wait on the files the runs write. The default
-suite runs hopper only (the paper's first environment): each run costs two to three minutes of
-CPU, a sixth of the suite's, and a second one (ant, until 2026-12-16) took the suite past 10
-minutes on two cores on a slow day. JTROAC_TEST_ALL_MJX=1 adds halfcheetah, ant, walker2d and
-humanoid (about four minutes more on two cores).
+suite runs hopper and ant (the paper's first environment and its one with the most contacts and
+action dimensions), one process per core, which keeps the suite under 10 minutes on two cores;
+JTROAC_TEST_ALL_MJX=1 adds halfcheetah, walker2d and humanoid (about three minutes more).
 """
 
 import os
@@ -24,7 +23,7 @@ import pytest
 from conftest import FAST_COMPILE, SMOKE_DIR_VAR
 from jtroac.envs import MJX_ENVS
 
-SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else ("hopper",)
+SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else ("hopper", "ant")
 
 STEPS, WARMUP = 40, 20
 
