@@ -5,6 +5,7 @@ second or more: JAX's threshold) compile each once, shared by pytest-xdist's wor
 MJX smoke runs started with the session, their tests last."""
 
 import atexit
+import importlib.metadata
 import os
 import pathlib
 import shutil
@@ -21,6 +22,12 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 # train(..., compiler_options=...)). Set before jax is imported, and inherited by the
 # subprocesses the tests start.
 FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+# jaxlib 0.10's CPU backend can still emit its fusions the older way, which costs about 40 %
+# less CPU time to compile here (the hopper smoke run: 105 s against 178 s) and gives the same
+# numbers in the runs compared. jaxlib 0.11 removed the flag, and XLA aborts on a flag it does
+# not know, so it is given only to older versions.
+if tuple(int(part) for part in importlib.metadata.version("jaxlib").split(".")[:2]) < (0, 11):
+    FAST_COMPILE += " --xla_cpu_use_fusion_emitters=false"
 os.environ.setdefault("XLA_FLAGS", FAST_COMPILE)
 # A fresh directory per session, removed at its end; set before jax is imported, and inherited
 # by the subprocesses the tests start.
