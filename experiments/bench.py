@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jtroac.envs import ENVS
+
 # Brax's hopper settings (brax/training/agents/sac README and its published config).
 BRAX_HOPPER = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, discounting=0.997,
                    learning_rate=6e-4, reward_scaling=30.0, min_replay_size=8192, normalize_observations=True)
@@ -486,7 +488,7 @@ PROFILE_REGIMES = ("paper", "brax")
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {', '.join(PARTS)}")
-    parser.add_argument("--env", default="hopper")
+    parser.add_argument("--env", default="hopper", choices=ENVS)
     parser.add_argument("--epoch-steps", type=int, default=12800,
                         help="env steps per agent per timed epoch at Brax's settings (128 envs)")
     parser.add_argument("--paper-epoch-steps", type=int, default=1000,

@@ -36,11 +36,18 @@ def run_args(env: str, args) -> list[str]:
     ]
 
 
+def latest_checkpoint(run_dir: str) -> int | None:
+    if not os.path.isdir(checkpoint.directory(run_dir)):
+        return None
+    return checkpoint.latest(checkpoint.manager(run_dir, read_only=True))
+
+
 def epochs_done(run_dir: str) -> int:
     """The latest checkpoint's epoch; for a run directory without checkpoints (brought back from
     another machine without them), the epochs its metrics.csv logged."""
-    if os.path.isdir(checkpoint.directory(run_dir)):
-        return checkpoint.latest(checkpoint.manager(run_dir)) or 0
+    latest = latest_checkpoint(run_dir)
+    if latest is not None:
+        return latest
     metrics = os.path.join(run_dir, "metrics.csv")
     return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()) if os.path.exists(metrics) else 0
 
@@ -50,6 +57,9 @@ def parse_env(env: str, args):
     run_dir = os.path.join(args.out, env)
     parsed = cli.parse(run_args(env, args) + ["--out", run_dir])
     cli.check_time_limit(args.time_limit, parsed.checkpoint_buffer)  # the time limit is this script's, not the run's
+    if parsed.checkpoint_every < 1:  # an invocation continues where the last one's checkpoint left off
+        raise cli.UsageError(f"--checkpoint-every must be >= 1 here (runs continue from checkpoints), "
+                             f"got {parsed.checkpoint_every}")
     return run_dir, parsed, cli.config(parsed), cli.agents(parsed)
 
 
@@ -62,8 +72,12 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
+    if done and latest_checkpoint(run_dir) is None:
+        raise ResumeError(f"{run_dir} logged {done} of {config.num_epochs} epochs but holds no checkpoint to "
+                          "continue from: bring back its checkpoints too, or remove it to train it again")
     print(f"{env}: {'resuming after epoch ' + str(done) if done else 'starting'}", flush=True)
-    train(config, agents, run_dir=run_dir, checkpoint_every=1, resume=bool(done), time_limit_s=deadline,
+    train(config, agents, run_dir=run_dir, checkpoint_every=parsed.checkpoint_every,
+          checkpoint_buffer=parsed.checkpoint_buffer, resume=bool(done), time_limit_s=deadline,
           log=lambda line: print(f"  {env}: {line}", flush=True), extra={"args": vars(parsed)})
     return epochs_done(run_dir) >= config.num_epochs
 

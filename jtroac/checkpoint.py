@@ -78,7 +78,9 @@ def restore_state(mngr: ocp.CheckpointManager, step: int, like):
     return jax.tree_util.tree_unflatten(treedef, [saved.get(str(i), leaf) for i, leaf in enumerate(leaves)])
 
 
-def restore_policy(mngr: ocp.CheckpointManager, step: int, like=None):
-    """policy_of(states) [agents, ...]; `like` gives its shapes (or None to read as saved)."""
-    target = ocp.args.StandardRestore(_abstract(like) if like is not None else None)
-    return mngr.restore(step, args=ocp.args.Composite(policy=target))["policy"]
+def restore_policy(mngr: ocp.CheckpointManager, step: int, like):
+    """policy_of(states) [agents, ...], shaped like `like`, on this process's first device
+    wherever the run was sharded: a sweep trained over eight GPUs evaluates on one."""
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    target = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=device), like)
+    return mngr.restore(step, args=ocp.args.Composite(policy=ocp.args.StandardRestore(target)))["policy"]

@@ -15,7 +15,7 @@ import sys
 from typing import Optional
 
 from jtroac.config import ALGOS, Config, HParams, preset
-from jtroac.envs import ENVS, PHYSICS, default_episode_length
+from jtroac.envs import ENVS, MJX_ENVS, PHYSICS, default_episode_length
 from jtroac.rundir import hparams_dict
 
 
@@ -128,9 +128,14 @@ def _check(condition: bool, message: str):
         raise UsageError(message)
 
 
-def check_physics(physics: str):
-    """--physics names one of the solver settings of jtroac.envs (the trainer's and evaluate's)."""
+def check_physics(physics: str, env: str):
+    """--physics names one of the solver settings of jtroac.envs (the trainer's and evaluate's),
+    and only an MJX env has a solver to set."""
     _check(physics in PHYSICS, f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
+    _check(
+        physics == "brax" or env in MJX_ENVS,
+        f"--physics {physics} sets MJX's solver, and {env} has none: use it with {', '.join(MJX_ENVS)}",
+    )
 
 
 def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
@@ -150,13 +155,18 @@ def grids(args: Args) -> dict[str, list]:
     for k in values["K"]:
         _check(k >= 0, f"--K must be an integer >= 0 (the number of backtracking steps), got {k}")
     for d in values["delta"]:
-        _check(d >= 0.0, f"--delta must be >= 0 (0 is SAC's exploration), got {d:g}")
+        _check(0.0 <= d < math.inf, f"--delta must be a finite number >= 0 (0 is SAC's exploration), got {d:g}")
     for g in values["gamma"]:
         _check(0.0 <= g <= 1.0, f"--gamma must be in [0, 1], got {g:g}")
     for t in values["tau"]:
         _check(0.0 < t <= 1.0, f"--tau must be in (0, 1], got {t:g}")
     for lr in values["lr"]:
-        _check(lr > 0.0, f"--lr must be > 0, got {lr:g}")
+        _check(0.0 < lr < math.inf, f"--lr must be a finite number > 0, got {lr:g}")
+    for name in ("beta_ub", "beta_lb"):
+        for b in values[name]:
+            _check(math.isfinite(b), f"{_option(name)} must be a finite number, got {b:g}")
+    for r in values["reward_scale"]:
+        _check(0.0 < r < math.inf, f"--reward-scale must be a finite number > 0, got {r:g}")
     return values
 
 
@@ -188,7 +198,7 @@ def agents(args: Args) -> list[Agent]:
 def config(args: Args) -> Config:
     """The static configuration, validated."""
     _check(args.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {args.env!r}")
-    check_physics(args.physics)
+    check_physics(args.physics, args.env)
     _check(args.num_envs >= 1, f"--num-envs must be >= 1, got {args.num_envs}")
     _check(args.utd > 0, f"--utd must be > 0, got {args.utd:g}")
     updates = args.num_envs * args.utd
@@ -241,11 +251,12 @@ def config(args: Args) -> Config:
     )
 
 
-def _resume_dir(argv) -> str | None:
+def _given(argv, option: str) -> str | None:
+    """The value of `option` on the command line (`--option VALUE` or `--option=VALUE`), if given."""
     for i, arg in enumerate(argv):
-        if arg == "--resume" and i + 1 < len(argv):
+        if arg == option and i + 1 < len(argv):
             return argv[i + 1]
-        if arg.startswith("--resume="):
+        if arg.startswith(option + "="):
             return arg.split("=", 1)[1]
     return None
 
@@ -263,15 +274,21 @@ def parse(argv=None) -> Args:
     import tyro
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    resume = _resume_dir(argv)
+    resume = _given(argv, "--resume")
     default = None
     if resume is not None:
+        out = _given(argv, "--out")
+        _check(
+            out is None or os.path.realpath(out) == os.path.realpath(resume),
+            f"--out {out} with --resume {resume}: a resumed run continues in its own directory; drop --out",
+        )
         run = saved_run(resume)
         fields = {f.name for f in dataclasses.fields(Args)}
         saved = {k: (tuple(v) if k == "hidden" else v) for k, v in run["args"].items() if k in fields}
         # the buffer's default follows --steps: pin it, so that a longer run keeps its buffer
         saved["buffer_size"] = run["config"]["buffer_size"]
         saved["epoch_steps"] = run["config"]["epoch_steps"]  # likewise capped by --steps
+        saved["out"] = resume  # where it writes now, as config.json records it
         default = Args(**saved)
     return tyro.cli(Args, args=argv, default=default)
 

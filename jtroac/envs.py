@@ -71,6 +71,8 @@ def make_env(name: str, physics: str = "brax") -> Env:
     if physics not in PHYSICS:
         raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
     if name == "pendulum":
+        if physics != "brax":
+            raise ValueError(f"--physics {physics} sets MJX's solver, and pendulum has none")
         return Pendulum()
     from brax import envs as brax_envs  # deferred: importing MJX is slow and pendulum needs none
 

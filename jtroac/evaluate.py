@@ -62,10 +62,13 @@ def main(argv=None) -> int:
         print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
         return 2
     from jtroac import cli
+    from jtroac.rundir import load_config
 
     try:
         if args.physics is not None:
-            cli.check_physics(args.physics)
+            cli.check_physics(args.physics, load_config(args.run_dir)[0].env)
+        if args.episodes is not None and args.episodes < 1:
+            raise cli.UsageError(f"--episodes must be >= 1, got {args.episodes}")
     except cli.UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

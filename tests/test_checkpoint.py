@@ -1,6 +1,7 @@
 """Checkpoints: exact resume after SIGKILL, config mismatch, policy-only checkpoints, NaN stop."""
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -81,11 +82,20 @@ def test_resume_with_a_different_config_names_the_fields_and_stops(small_run, ca
     assert "the config differs" in err and "batch_size 8 -> 4" in err and "troac-seed0.alpha 0.5 -> 0.3" in err
 
 
+def test_resume_writes_into_its_own_directory_and_refuses_another_out(small_run, tmp_path, capsys):
+    assert main(["--resume", str(small_run), "--out", str(tmp_path / "elsewhere")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: --out {tmp_path / 'elsewhere'} with --resume {small_run}: a resumed run continues in its own "
+        "directory; drop --out")
+    assert not (tmp_path / "elsewhere").exists()
+
+
 def test_resume_may_extend_the_step_budget(small_run, capsys):
-    assert main(["--resume", str(small_run), "--steps", "600"]) == 0
+    assert main(["--resume", str(small_run), "--out", str(small_run), "--steps", "600"]) == 0  # its own --out: fine
     metrics = pd.read_csv(small_run / "metrics.csv")
     assert sorted(set(metrics["epoch"])) == [0, 1, 2]
     assert checkpoint.latest(checkpoint.manager(str(small_run))) == 3
+    assert json.loads((small_run / "config.json").read_text())["args"]["out"] == str(small_run)
 
 
 def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
@@ -96,19 +106,24 @@ def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
     assert "sac-seed0: return" in out and "troac-seed0: return" in out and "over 3 episodes" in out
 
 
-def test_a_saved_policy_evaluates_under_other_physics_and_unknown_physics_is_named(small_run, capsys, monkeypatch):
+def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(small_run, capsys, monkeypatch):
     import jtroac.train
     from jtroac.evaluate import main as evaluate_main
 
     asked = []
-    make_env = jtroac.train.make_env
-    monkeypatch.setattr(jtroac.train, "make_env", lambda name, physics: asked.append(physics) or make_env(name, physics))
-    assert evaluate_main([str(small_run), "--episodes", "2", "--physics", "fast"]) == 0
+    make_env = jtroac.train.make_env  # pendulum has no solver: record what the rollout asked for, step pendulum
+    monkeypatch.setattr(jtroac.train, "make_env", lambda name, physics: asked.append(physics) or make_env(name))
+    returns, _ = evaluate(str(small_run), episodes=2, physics="fast")
     assert asked and set(asked) == {"fast"}  # the run trained with brax; the rollout used what was asked
-    assert "under --physics fast" in capsys.readouterr().out
-    assert evaluate_main([str(small_run), "--physics", "slow"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err == "error: --physics must be one of brax, fast, got 'slow'"
+    assert all(len(r) == 2 for r in returns.values())
+    for options, message in [
+        (["--physics", "slow"], "--physics must be one of brax, fast, got 'slow'"),
+        (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: use it with hopper, "
+                                "halfcheetah, ant, walker2d, humanoid"),
+        (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+    ]:
+        assert evaluate_main([str(small_run), *options]) == 2
+        assert capsys.readouterr().err.strip() == f"error: {message}"
 
 
 def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from jtroac import checkpoint
 from jtroac.plot import action_density, group_of, load_run, main as plot_main
 from jtroac.train import Diverged, main as train_main
 
@@ -133,10 +134,27 @@ def test_reproduce_stops_on_a_brought_back_run_that_did_not_finish(tmp_path, cap
     common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
               "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
     assert reproduce.main(common + ["--time-limit", "0.001"]) == 3
-    shutil.rmtree(tmp_path / "runs" / "pendulum" / "checkpoints")  # left behind on another machine
-    assert reproduce.epochs_done(str(tmp_path / "runs" / "pendulum")) == 1  # from metrics.csv
-    assert reproduce.main(common) == 2
-    assert "no complete checkpoint" in capsys.readouterr().err
+    run = tmp_path / "runs" / "pendulum"
+    shutil.rmtree(run / "checkpoints")  # left behind on another machine
+    assert reproduce.epochs_done(str(run)) == 1  # from metrics.csv
+    logged = (run / "metrics.csv").read_text()
+    for _ in range(2):  # and again: a refusal leaves nothing that would start the run afresh
+        assert reproduce.main(common) == 2
+        assert capsys.readouterr().err.strip() == (
+            f"error: pendulum: {run} logged 1 of 3 epochs but holds no checkpoint to continue from: bring back "
+            "its checkpoints too, or remove it to train it again")
+    assert (run / "metrics.csv").read_text() == logged
+
+
+def test_reproduce_passes_the_checkpoint_options_to_the_trainer(tmp_path, capsys):
+    common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
+              "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+    assert reproduce.main(common + ["--checkpoint-every", "0"]) == 2
+    assert "--checkpoint-every must be >= 1 here" in capsys.readouterr().err
+    assert reproduce.main(common + ["--no-checkpoint-buffer", "--checkpoint-every", "2"]) == 0
+    saved = checkpoint.manager(str(tmp_path / "runs" / "pendulum"), read_only=True)
+    assert list(saved.all_steps()) == [2, 3]  # every second epoch, and the last
+    assert checkpoint.restore_meta(saved, 3)["with_buffer"] is False
 
 
 def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, capsys):

@@ -1,12 +1,15 @@
-"""The agent axis sharded over 4 fake CPU devices gives the same agents as one device."""
+"""The agent axis sharded over 4 fake CPU devices gives the same agents as one device, and evaluates on one."""
 
 import os
 import subprocess
 import sys
 
+import jax
+import numpy as np
 import pandas as pd
 import pytest
 
+from jtroac.evaluate import evaluate
 from jtroac.train import TIMING
 
 RUN = ["-m", "jtroac.train", "--algo", "sac,troac", "--seeds", "2", "--env", "pendulum", "--steps", "400",
@@ -23,7 +26,9 @@ def start(devices: int, *extra):
 
 @pytest.mark.slow
 def test_four_devices_train_the_same_agents_as_one(tmp_path):
-    four, one = start(4, "--out", str(tmp_path / "four")), start(1, "--out", str(tmp_path / "one"))
+    # the four-device run checkpoints its end, which evaluate reads back on this process's one device
+    four = start(4, "--out", str(tmp_path / "four"), "--checkpoint-every", "2")
+    one = start(1, "--out", str(tmp_path / "one"))
     out_four, out_one = four.communicate(timeout=600)[0], one.communicate(timeout=600)[0]
     assert four.returncode == 0, out_four
     assert one.returncode == 0, out_one
@@ -31,6 +36,9 @@ def test_four_devices_train_the_same_agents_as_one(tmp_path):
     a = pd.read_csv(tmp_path / "four" / "metrics.csv").drop(columns=list(TIMING))
     b = pd.read_csv(tmp_path / "one" / "metrics.csv").drop(columns=list(TIMING))
     pd.testing.assert_frame_equal(a, b, rtol=1e-4, atol=1e-4)
+    assert jax.device_count() == 1
+    returns, epochs = evaluate(str(tmp_path / "four"))
+    assert epochs == 2 and len(returns) == 4 and all(np.isfinite(r).all() for r in returns.values())
 
 
 def test_agents_that_do_not_divide_the_devices_are_rejected(tmp_path):
