@@ -78,7 +78,8 @@ class Args:
     resume: Optional[str] = None
     """Continue the run in this directory from its latest checkpoint; options not given are the run's own."""
     checkpoint_every: int = 5
-    """Save the whole training state every N epochs (and at the end); 0 saves nothing."""
+    """Save the whole training state every N epochs and at the end; 0: none, unless --time-limit is set
+    (then where it stops the run, and at the end)."""
     checkpoint_buffer: bool = True
     """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
     time_limit: Optional[float] = None
@@ -290,7 +291,7 @@ def parse(argv=None) -> Args:
         saved["epoch_steps"] = run["config"]["epoch_steps"]  # likewise capped by --steps
         saved["out"] = resume  # where it writes now, as config.json records it
         default = Args(**saved)
-    return tyro.cli(Args, args=argv, default=default)
+    return tyro.cli(Args, args=argv, default=default, prog="python -m jtroac.train")
 
 
 # Fields a resumed run may change: a longer --steps continues the same run for more epochs.

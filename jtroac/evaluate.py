@@ -57,7 +57,7 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv)
+    args = tyro.cli(Args, args=argv, prog="python -m jtroac.evaluate")
     if not os.path.exists(os.path.join(args.run_dir, "config.json")):
         print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
         return 2

@@ -192,7 +192,7 @@ class Args:
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv)
+    args = tyro.cli(Args, args=argv, prog="python -m jtroac.plot")
     if not args.run_dirs:
         print("error: give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]", file=sys.stderr)
         return 2

@@ -256,7 +256,9 @@ def check_finite(agents, epoch: int, summaries: dict):
         if field in LEARNER_MUST_BE_FINITE:
             bad &= learned
         for i in np.flatnonzero(bad):
-            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch}")
+            # counted from 1 like the progress line and "after epoch N"; metrics.csv counts from 0
+            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch + 1} "
+                           f"(metrics.csv epoch {epoch})")
 
 
 class Prepared(NamedTuple):
@@ -388,7 +390,10 @@ def train(
             raise Diverged(f"{error}; stopping: {where}") from None
         done = epoch + 1
         out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
-        scheduled = checkpoint_every and (done % checkpoint_every == 0 or done == num_epochs)
+        # A run stopped by a time limit, or resumed, also checkpoints its end even with checkpoint_every 0:
+        # else its latest checkpoint would lag its metrics, and a resume would train the last epochs again.
+        final = done == num_epochs and (checkpoint_every or time_limit_s is not None or resume)
+        scheduled = final or (checkpoint_every and done % checkpoint_every == 0)
         if mngr is not None and (scheduled or out_of_time):
             checkpoint.save(mngr, done, states, checkpoint_buffer)
         if out_of_time:

@@ -157,7 +157,8 @@ def test_a_run_that_goes_nan_stops_naming_agent_and_epoch_and_keeps_the_last_goo
     saved = checkpoint.manager(run_dir)
     assert checkpoint.latest(saved) == 2
     longer = dataclasses.replace(config, total_steps=400)
-    with pytest.raises(Diverged, match=r"agent sac-seed0 produced a non-finite .* in epoch 2.*after epoch 2\) is kept"):
+    message = r"agent sac-seed0 produced a non-finite .* in epoch 3 \(metrics.csv epoch 2\).*after epoch 2\) is kept"
+    with pytest.raises(Diverged, match=message):
         train(longer, agents, run_dir=run_dir, checkpoint_every=1, resume=True, env=NanPendulum(),
               log=lambda line: None)
     assert checkpoint.latest(checkpoint.manager(run_dir)) == 2

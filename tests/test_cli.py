@@ -120,8 +120,9 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
             "--out", str(run)]
     assert main(args) == 0
     assert checkpoint.latest(checkpoint.manager(str(run))) == 1
-    assert main(["--resume", str(run), "--steps", "600", "--time-limit", "1000", "--checkpoint-every", "1"]) == 0
+    assert main(["--resume", str(run), "--steps", "600", "--time-limit", "1000"]) == 0
     assert sorted(set(pd.read_csv(run / "metrics.csv")["epoch"])) == [0, 1, 2]
+    assert checkpoint.latest(checkpoint.manager(str(run))) == 3  # its end too, so a resume finds it complete
     short = tmp_path / "short"
     assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
                  "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(short)]) == 0
