@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jtroac.envs import ENVS
+from jtroac.envs import ENVS, MJX_ENVS
 
 # Brax's hopper settings (brax/training/agents/sac README and its published config).
 BRAX_HOPPER = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, discounting=0.997,
@@ -483,6 +483,7 @@ def fmt(value, spec: str) -> str:
 
 PARTS = ("paper", "sweep", "brax", "fast", "xla", "learner", "search", "ceiling", "profile")
 PROFILE_REGIMES = ("paper", "brax")
+MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no pendulum
 
 
 def main(argv=None):
@@ -505,6 +506,10 @@ def main(argv=None):
     unknown = sorted(set(parts) - set(PARTS))
     if unknown:
         parser.error(f"--parts: unknown {', '.join(unknown)}; choose from {', '.join(PARTS)}")
+    needs_mjx = [p for p in parts if p in MJX_PARTS]
+    if needs_mjx and args.env not in MJX_ENVS:
+        parser.error(f"--env {args.env}: parts {', '.join(needs_mjx)} run Brax's trainer or MJX's solver settings; "
+                     f"choose --env from {', '.join(MJX_ENVS)}")
     regimes = [r for r in args.profile_regimes.split(",") if r]
     unknown = sorted(set(regimes) - set(PROFILE_REGIMES))
     if unknown or not regimes:

@@ -39,7 +39,11 @@ def run_args(env: str, args) -> list[str]:
 def latest_checkpoint(run_dir: str) -> int | None:
     if not os.path.isdir(checkpoint.directory(run_dir)):
         return None
-    return checkpoint.latest(checkpoint.manager(run_dir, read_only=True))
+    mngr = checkpoint.manager(run_dir, read_only=True)
+    try:
+        return checkpoint.latest(mngr)
+    finally:
+        mngr.close()
 
 
 def epochs_done(run_dir: str) -> int:
@@ -72,9 +76,10 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
-    if done and latest_checkpoint(run_dir) is None:
-        raise ResumeError(f"{run_dir} logged {done} of {config.num_epochs} epochs but holds no checkpoint to "
-                          "continue from: bring back its checkpoints too, or remove it to train it again")
+    if done and latest_checkpoint(run_dir) is None:  # refused every time: its metrics are never overwritten
+        raise ResumeError(f"{run_dir} logged {done} of {config.num_epochs} epochs but holds no complete checkpoint "
+                          "(it stopped before its first, or came back without them): remove it to train it again, "
+                          "or bring back its checkpoints")
     print(f"{env}: {'resuming after epoch ' + str(done) if done else 'starting'}", flush=True)
     train(config, agents, run_dir=run_dir, checkpoint_every=parsed.checkpoint_every,
           checkpoint_buffer=parsed.checkpoint_buffer, resume=bool(done), time_limit_s=deadline,

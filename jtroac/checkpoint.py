@@ -81,6 +81,6 @@ def restore_state(mngr: ocp.CheckpointManager, step: int, like):
 def restore_policy(mngr: ocp.CheckpointManager, step: int, like):
     """policy_of(states) [agents, ...], shaped like `like`, on this process's first device
     wherever the run was sharded: a sweep trained over eight GPUs evaluates on one."""
-    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
     target = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=device), like)
     return mngr.restore(step, args=ocp.args.Composite(policy=ocp.args.StandardRestore(target)))["policy"]

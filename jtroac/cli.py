@@ -15,7 +15,7 @@ import sys
 from typing import Optional
 
 from jtroac.config import ALGOS, Config, HParams, preset
-from jtroac.envs import ENVS, MJX_ENVS, PHYSICS, default_episode_length
+from jtroac.envs import ENVS, default_episode_length, physics_error
 from jtroac.rundir import hparams_dict
 
 
@@ -76,10 +76,11 @@ class Args:
     normalize_observations: bool = False
     """Feed actor and critics observations normalised by running statistics (Brax's option)."""
     resume: Optional[str] = None
-    """Continue the run in this directory from its latest checkpoint; options not given are the run's own."""
+    """Continue the run in this directory (it writes there; another --out is refused) from its latest
+    checkpoint; options not given are the run's own."""
     checkpoint_every: int = 5
     """Save the whole training state every N epochs and at the end; 0: none, unless --time-limit is set
-    (then where it stops the run, and at the end)."""
+    or the run is resumed (then where the limit stops it, and at the end)."""
     checkpoint_buffer: bool = True
     """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
     time_limit: Optional[float] = None
@@ -130,13 +131,9 @@ def _check(condition: bool, message: str):
 
 
 def check_physics(physics: str, env: str):
-    """--physics names one of the solver settings of jtroac.envs (the trainer's and evaluate's),
-    and only an MJX env has a solver to set."""
-    _check(physics in PHYSICS, f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
-    _check(
-        physics == "brax" or env in MJX_ENVS,
-        f"--physics {physics} sets MJX's solver, and {env} has none: use it with {', '.join(MJX_ENVS)}",
-    )
+    """--physics names one of the solver settings of jtroac.envs, for an env that has a solver."""
+    error = physics_error(env, physics)
+    _check(error is None, error)
 
 
 def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
@@ -201,7 +198,7 @@ def config(args: Args) -> Config:
     _check(args.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {args.env!r}")
     check_physics(args.physics, args.env)
     _check(args.num_envs >= 1, f"--num-envs must be >= 1, got {args.num_envs}")
-    _check(args.utd > 0, f"--utd must be > 0, got {args.utd:g}")
+    _check(0 < args.utd < math.inf, f"--utd must be a finite number > 0, got {args.utd:g}")
     updates = args.num_envs * args.utd
     _check(
         updates >= 1 and math.isclose(updates, round(updates)),

@@ -64,15 +64,22 @@ class Pendulum(Env):
         return "jax"
 
 
+def physics_error(name: str, physics: str) -> str | None:
+    """Why `physics` cannot be used with env `name` (one line naming the choices), or None."""
+    if physics not in PHYSICS:
+        return f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}"
+    if physics != "brax" and name not in MJX_ENVS:
+        return f"--physics {physics} sets MJX's solver, and {name} has none: only --physics brax applies to it"
+    return None
+
+
 def make_env(name: str, physics: str = "brax") -> Env:
     """The raw (unwrapped) environment; MJX envs use backend='mjx'."""
     if name not in ENVS:
         raise ValueError(f"--env must be one of {', '.join(ENVS)}, got {name!r}")
-    if physics not in PHYSICS:
-        raise ValueError(f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
+    if error := physics_error(name, physics):
+        raise ValueError(error)
     if name == "pendulum":
-        if physics != "brax":
-            raise ValueError(f"--physics {physics} sets MJX's solver, and pendulum has none")
         return Pendulum()
     from brax import envs as brax_envs  # deferred: importing MJX is slow and pendulum needs none
 

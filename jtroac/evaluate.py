@@ -33,15 +33,19 @@ class Args:
 
 
 def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None):
-    """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies."""
-    from jtroac import checkpoint
+    """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies; a
+    cli.UsageError for an option that does not fit the run."""
+    from jtroac import checkpoint, cli
     from jtroac.rundir import load_config
     from jtroac.train import make_train, stack_agents
 
     config, agents = load_config(run_dir)
     if episodes is not None:
+        if episodes < 1:
+            raise cli.UsageError(f"--episodes must be >= 1, got {episodes}")
         config = dataclasses.replace(config, eval_episodes=episodes)
     if physics is not None:
+        cli.check_physics(physics, config.env)
         config = dataclasses.replace(config, physics=physics)
     mngr = checkpoint.manager(run_dir, read_only=True)
     step = checkpoint.latest(mngr)
@@ -61,20 +65,11 @@ def main(argv=None) -> int:
     if not os.path.exists(os.path.join(args.run_dir, "config.json")):
         print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
         return 2
-    from jtroac import cli
-    from jtroac.rundir import load_config
+    from jtroac.cli import UsageError
 
     try:
-        if args.physics is not None:
-            cli.check_physics(args.physics, load_config(args.run_dir)[0].env)
-        if args.episodes is not None and args.episodes < 1:
-            raise cli.UsageError(f"--episodes must be >= 1, got {args.episodes}")
-    except cli.UsageError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    try:
         returns, step = evaluate(args.run_dir, args.episodes, args.seed, args.physics)
-    except FileNotFoundError as error:
+    except (UsageError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     physics = f" under --physics {args.physics}" if args.physics else ""

@@ -173,3 +173,17 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
     assert [r["ratios"] for r in results[1::2]] == [{"xla paper regime": 1.5}, {"xla sweep, paper regime": 1.5},
                                                    {"xla brax hopper settings": 1.5}]
     assert all(r["compiler_options"] in variants for r in results)
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--parts", "search,fast", "--env", "pendulum"], "--env pendulum: parts fast run Brax's trainer or MJX's solver"),
+    (["--parts", "speed"], "--parts: unknown speed; choose from paper, sweep"),
+    (["--env", "cartpole"], "argument --env: invalid choice: 'cartpole'"),
+])
+def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
+    import bench
+
+    with pytest.raises(SystemExit) as stopped:
+        bench.main([*options, "--out", str(tmp_path / "b")])
+    assert stopped.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()

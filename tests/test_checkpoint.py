@@ -107,23 +107,26 @@ def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
 
 
 def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(small_run, capsys, monkeypatch):
+    import jtroac.envs
     import jtroac.train
     from jtroac.evaluate import main as evaluate_main
 
-    asked = []
-    make_env = jtroac.train.make_env  # pendulum has no solver: record what the rollout asked for, step pendulum
-    monkeypatch.setattr(jtroac.train, "make_env", lambda name, physics: asked.append(physics) or make_env(name))
-    returns, _ = evaluate(str(small_run), episodes=2, physics="fast")
-    assert asked and set(asked) == {"fast"}  # the run trained with brax; the rollout used what was asked
-    assert all(len(r) == 2 for r in returns.values())
     for options, message in [
         (["--physics", "slow"], "--physics must be one of brax, fast, got 'slow'"),
-        (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: use it with hopper, "
-                                "halfcheetah, ant, walker2d, humanoid"),
+        (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: only --physics brax "
+                                "applies to it"),
         (["--episodes", "0"], "--episodes must be >= 1, got 0"),
     ]:
         assert evaluate_main([str(small_run), *options]) == 2
         assert capsys.readouterr().err.strip() == f"error: {message}"
+    # As if pendulum had a solver: the rollout asks for the physics given, not the run's own.
+    asked = []
+    make_env = jtroac.train.make_env
+    monkeypatch.setattr(jtroac.envs, "MJX_ENVS", jtroac.envs.MJX_ENVS + ("pendulum",))
+    monkeypatch.setattr(jtroac.train, "make_env", lambda name, physics: asked.append(physics) or make_env(name))
+    assert evaluate_main([str(small_run), "--episodes", "2", "--physics", "fast"]) == 0
+    assert asked and set(asked) == {"fast"}  # the run trained with brax
+    assert "under --physics fast" in capsys.readouterr().out
 
 
 def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):

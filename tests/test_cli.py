@@ -60,7 +60,8 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
         (["--beta-ub", "nan"], "--beta-ub must be a finite number, got nan"),
         (["--reward-scale", "nan"], "--reward-scale must be a finite number > 0, got nan"),
         (["--reward-scale", "0"], "--reward-scale must be a finite number > 0, got 0"),
-        (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: use it with hopper,"),
+        (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: only --physics brax"),
+        (["--utd", "inf"], "--utd must be a finite number > 0, got inf"),
         (["--steps", "50", "--warmup", "100"], "--steps must be at least --warmup (100)"),
         (["--num-envs", "1", "--utd", "0.5"], "--num-envs * --utd must be a whole number"),
         (["--steps", "1000", "--epoch-steps", "300"], "--steps must be a multiple of --epoch-steps (300)"),
@@ -92,6 +93,7 @@ def test_epochs_of_warmup_only_are_not_mistaken_for_divergence(tmp_path):
     assert main(args) == 0
     metrics = pd.read_csv(tmp_path / "r" / "metrics.csv")
     assert metrics["gradient_steps"].tolist() == [0, 1, 100, 100]  # learning from t = 199
+    assert not (tmp_path / "r" / "checkpoints").exists()  # --checkpoint-every 0, no time limit: none
 
 
 def test_a_new_run_refuses_a_directory_that_holds_checkpoints(tmp_path, capsys):
@@ -120,9 +122,9 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
             "--out", str(run)]
     assert main(args) == 0
     assert checkpoint.latest(checkpoint.manager(str(run))) == 1
-    assert main(["--resume", str(run), "--steps", "600", "--time-limit", "1000"]) == 0
+    assert main(["--resume", str(run), "--steps", "600", "--time-limit", "None"]) == 0  # no limit, still 0
     assert sorted(set(pd.read_csv(run / "metrics.csv")["epoch"])) == [0, 1, 2]
-    assert checkpoint.latest(checkpoint.manager(str(run))) == 3  # its end too, so a resume finds it complete
+    assert checkpoint.latest(checkpoint.manager(str(run))) == 3  # a resumed run saves its end: found complete
     short = tmp_path / "short"
     assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
                  "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(short)]) == 0

@@ -17,6 +17,12 @@ DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 TINY = ["--warmup", "100", "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2"]
 
 
+def one_seed(tmp_path, steps: int = 600) -> list[str]:
+    """reproduce.py's options for a tiny pendulum run, one seed, epochs of 200 steps."""
+    return ["--envs", "pendulum", "--steps", str(steps), "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
+            "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("plot") / "run"
@@ -131,8 +137,7 @@ def test_reproduce_refuses_a_finished_run_of_another_config(tmp_path, capsys):
 
 
 def test_reproduce_stops_on_a_brought_back_run_that_did_not_finish(tmp_path, capsys):
-    common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
-              "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+    common = one_seed(tmp_path)
     assert reproduce.main(common + ["--time-limit", "0.001"]) == 3
     run = tmp_path / "runs" / "pendulum"
     shutil.rmtree(run / "checkpoints")  # left behind on another machine
@@ -141,20 +146,19 @@ def test_reproduce_stops_on_a_brought_back_run_that_did_not_finish(tmp_path, cap
     for _ in range(2):  # and again: a refusal leaves nothing that would start the run afresh
         assert reproduce.main(common) == 2
         assert capsys.readouterr().err.strip() == (
-            f"error: pendulum: {run} logged 1 of 3 epochs but holds no checkpoint to continue from: bring back "
-            "its checkpoints too, or remove it to train it again")
+            f"error: pendulum: {run} logged 1 of 3 epochs but holds no complete checkpoint (it stopped before its "
+            "first, or came back without them): remove it to train it again, or bring back its checkpoints")
     assert (run / "metrics.csv").read_text() == logged
 
 
 def test_reproduce_passes_the_checkpoint_options_to_the_trainer(tmp_path, capsys):
-    common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
-              "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+    common = one_seed(tmp_path, steps=1000)  # 5 epochs
     assert reproduce.main(common + ["--checkpoint-every", "0"]) == 2
     assert "--checkpoint-every must be >= 1 here" in capsys.readouterr().err
-    assert reproduce.main(common + ["--no-checkpoint-buffer", "--checkpoint-every", "2"]) == 0
+    assert reproduce.main(common + ["--no-checkpoint-buffer", "--checkpoint-every", "3"]) == 0
     saved = checkpoint.manager(str(tmp_path / "runs" / "pendulum"), read_only=True)
-    assert list(saved.all_steps()) == [2, 3]  # every second epoch, and the last
-    assert checkpoint.restore_meta(saved, 3)["with_buffer"] is False
+    assert list(saved.all_steps()) == [3, 5]  # every third epoch and the last (every epoch would leave 4, 5)
+    assert checkpoint.restore_meta(saved, 5)["with_buffer"] is False
 
 
 def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, capsys):
@@ -162,8 +166,7 @@ def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, cap
         raise Diverged("agent sac-seed0 produced a non-finite eval_return in epoch 2; stopping")
 
     monkeypatch.setattr(reproduce, "train", diverge)
-    args = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "1", "--num-envs", "1",
-            "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md"), *TINY]
+    args = one_seed(tmp_path)
     assert reproduce.main(args) == 1
     assert capsys.readouterr().err == ("error: pendulum: agent sac-seed0 produced a non-finite eval_return in epoch 2;"
                                        " stopping\n")
