@@ -326,7 +326,8 @@ def train(
 
     With a run directory, writes it (see rundir.py) and saves the whole state every
     `checkpoint_every` epochs and at the end; `resume` continues from its latest checkpoint.
-    With `time_limit_s`, stops after the first epoch that ends past it, with a checkpoint.
+    With `time_limit_s`, stops after the first epoch that ends past it, with a checkpoint. A
+    time-limited or resumed run checkpoints its end even with `checkpoint_every` 0.
     `compiler_options`: see prepare.
     """
     started = time.perf_counter()
