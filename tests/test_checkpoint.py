@@ -39,7 +39,11 @@ def learning_metrics(run_dir):
 @pytest.mark.slow
 def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
+    # The reference first, so that the victim loads its programs from the session's compilation
+    # cache instead of compiling them beside it (about 7 % of the test's CPU time here).
     reference = cli(*RUN, "--out", str(whole))
+    output = reference.communicate(timeout=300)[0]
+    assert reference.returncode == 0, output
     victim = cli(*RUN, "--out", str(killed))
     first = killed / "checkpoints" / "1"
     deadline = time.time() + 300
@@ -50,7 +54,6 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     assert victim.poll() is None, "the run ended before it could be killed"
     victim.send_signal(signal.SIGKILL)
     victim.wait()
-    assert reference.wait(timeout=300) == 0, reference.communicate()[0]
 
     resumed = cli("--resume", str(killed))
     output = resumed.communicate(timeout=300)[0]
