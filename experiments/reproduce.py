@@ -46,14 +46,21 @@ def latest_checkpoint(run_dir: str) -> int | None:
         mngr.close()
 
 
-def epochs_done(run_dir: str) -> int:
-    """The latest checkpoint's epoch; for a run directory without checkpoints (brought back from
-    another machine without them), the epochs its metrics.csv logged."""
+def progress(run_dir: str) -> tuple[int, bool]:
+    """(epochs done, whether a checkpoint holds them): the latest checkpoint's epoch; for a run
+    directory without checkpoints (brought back from another machine without them), the epochs
+    its metrics.csv logged."""
     latest = latest_checkpoint(run_dir)
     if latest is not None:
-        return latest
+        return latest, True
     metrics = os.path.join(run_dir, "metrics.csv")
-    return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()) if os.path.exists(metrics) else 0
+    if not os.path.exists(metrics):
+        return 0, False
+    return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()), False
+
+
+def epochs_done(run_dir: str) -> int:
+    return progress(run_dir)[0]
 
 
 def parse_env(env: str, args):
@@ -70,13 +77,13 @@ def parse_env(env: str, args):
 def run_env(env: str, args, deadline: float | None) -> bool:
     """Trains (or resumes) one environment; True when it has finished all its epochs."""
     run_dir, parsed, config, agents = parse_env(env, args)
-    done = epochs_done(run_dir)
+    done, checkpointed = progress(run_dir)
     if done:  # a finished run counts only if it is the run asked for
         cli.check_resumable(run_dir, config, agents)
     if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
-    if done and latest_checkpoint(run_dir) is None:  # refused every time: its metrics are never overwritten
+    if done and not checkpointed:  # refused every time: its metrics are never overwritten
         raise ResumeError(f"{run_dir} logged {done} of {config.num_epochs} epochs but holds no complete checkpoint "
                           "(it stopped before its first, or came back without them): remove it to train it again, "
                           "or bring back its checkpoints")

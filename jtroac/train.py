@@ -391,10 +391,10 @@ def train(
             raise Diverged(f"{error}; stopping: {where}") from None
         done = epoch + 1
         out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
-        # A run stopped by a time limit, or resumed, also checkpoints its end even with checkpoint_every 0:
-        # else its latest checkpoint would lag its metrics, and a resume would train the last epochs again.
-        final = done == num_epochs and (checkpoint_every or time_limit_s is not None or resume)
-        scheduled = final or (checkpoint_every and done % checkpoint_every == 0)
+        # Every run that keeps checkpoints (a manager: checkpoint_every, resume or a time limit) saves its
+        # end, even with checkpoint_every 0: else its latest checkpoint would lag its metrics, and a
+        # resume would train the last epochs again.
+        scheduled = done == num_epochs or (checkpoint_every and done % checkpoint_every == 0)
         if mngr is not None and (scheduled or out_of_time):
             checkpoint.save(mngr, done, states, checkpoint_buffer)
         if out_of_time:
