@@ -309,10 +309,12 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
     if list(old_agents) != list(new_agents):
         differences.append(f"agents {list(old_agents)} -> {list(new_agents)}")
     else:
-        for name, hparams in new_agents.items():
-            for key, value in hparams.items():
-                if not math.isclose(old_agents[name][key], value, rel_tol=1e-6):
-                    differences.append(f"{name}.{key} {old_agents[name][key]} -> {value}")
+        for agent in agents:  # the fields its algorithm ignores may change: they change nothing
+            ignored = {GRID_OPTIONS[option] for option in IRRELEVANT[agent.algo]}
+            old = old_agents[agent.name]
+            for key, value in new_agents[agent.name].items():
+                if key not in ignored and not math.isclose(old[key], value, rel_tol=1e-6):
+                    differences.append(f"{agent.name}.{key} {old[key]} -> {value}")
     if differences:
         raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
 

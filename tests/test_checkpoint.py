@@ -83,6 +83,7 @@ def test_resume_with_a_different_config_names_the_fields_and_stops(small_run, ca
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "the config differs" in err and "batch_size 8 -> 4" in err and "troac-seed0.alpha 0.5 -> 0.3" in err
+    assert "sac-seed0" not in err  # SAC ignores alpha: not a difference for it
 
 
 def test_resume_writes_into_its_own_directory_and_refuses_another_out(small_run, tmp_path, capsys):
