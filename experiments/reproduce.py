@@ -36,27 +36,29 @@ def run_args(env: str, args) -> list[str]:
     ]
 
 
-def latest_checkpoint(run_dir: str) -> int | None:
+def latest_checkpoint(run_dir: str) -> tuple[int, bool] | None:
+    """(epoch, whether it holds the replay buffers) of the latest complete checkpoint, if any."""
     if not os.path.isdir(checkpoint.directory(run_dir)):
         return None
     mngr = checkpoint.manager(run_dir, read_only=True)
     try:
-        return checkpoint.latest(mngr)
+        step = checkpoint.latest(mngr)
+        return None if step is None else (step, checkpoint.restore_meta(mngr, step)["with_buffer"])
     finally:
         mngr.close()
 
 
-def progress(run_dir: str) -> tuple[int, bool]:
-    """(epochs done, whether a checkpoint holds them): the latest checkpoint's epoch; for a run
-    directory without checkpoints (brought back from another machine without them), the epochs
-    its metrics.csv logged."""
+def progress(run_dir: str) -> tuple[int, bool | None]:
+    """(epochs done, whether the checkpoint that holds them keeps the replay buffers; None: no
+    checkpoint holds them). The epochs are the latest checkpoint's; for a run directory without
+    checkpoints (brought back from another machine without them), those its metrics.csv logged."""
     latest = latest_checkpoint(run_dir)
     if latest is not None:
-        return latest, True
+        return latest
     metrics = os.path.join(run_dir, "metrics.csv")
     if not os.path.exists(metrics):
-        return 0, False
-    return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()), False
+        return 0, None
+    return int(pd.read_csv(metrics, usecols=["epoch"])["epoch"].nunique()), None
 
 
 def epochs_done(run_dir: str) -> int:
@@ -77,16 +79,22 @@ def parse_env(env: str, args):
 def run_env(env: str, args, deadline: float | None) -> bool:
     """Trains (or resumes) one environment; True when it has finished all its epochs."""
     run_dir, parsed, config, agents = parse_env(env, args)
-    done, checkpointed = progress(run_dir)
+    done, with_buffers = progress(run_dir)
     if done:  # a finished run counts only if it is the run asked for
         cli.check_resumable(run_dir, config, agents)
     if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
-    if done and not checkpointed:  # refused every time: its metrics are never overwritten
+    # An unfinished run that cannot continue exactly is refused every time: its metrics are
+    # never overwritten by a run started afresh.
+    if done and with_buffers is None:
         raise ResumeError(f"{run_dir} logged {done} of {config.num_epochs} epochs but holds no complete checkpoint "
                           "(it stopped before its first, or came back without them): remove it to train it again, "
                           "or bring back its checkpoints")
+    if done and not with_buffers:
+        raise ResumeError(f"{run_dir} stopped after epoch {done} of {config.num_epochs}, and its checkpoints were "
+                          "saved with --no-checkpoint-buffer, so it cannot continue exactly: remove it to train it "
+                          "again")
     print(f"{env}: {'resuming after epoch ' + str(done) if done else 'starting'}", flush=True)
     train(config, agents, run_dir=run_dir, checkpoint_every=parsed.checkpoint_every,
           checkpoint_buffer=parsed.checkpoint_buffer, resume=bool(done), time_limit_s=deadline,

@@ -159,6 +159,13 @@ def test_reproduce_passes_the_checkpoint_options_to_the_trainer(tmp_path, capsys
     saved = checkpoint.manager(str(tmp_path / "runs" / "pendulum"), read_only=True)
     assert list(saved.all_steps()) == [3, 5]  # every third epoch and the last (every epoch would leave 4, 5)
     assert checkpoint.restore_meta(saved, 5)["with_buffer"] is False
+    saved.close()
+    run = tmp_path / "runs" / "pendulum"
+    shutil.rmtree(run / "checkpoints" / "5")  # as if killed in epoch 4: its checkpoints cannot continue it exactly
+    assert reproduce.main(common + ["--no-checkpoint-buffer", "--checkpoint-every", "3"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: pendulum: {run} stopped after epoch 3 of 5, and its checkpoints were saved with "
+        "--no-checkpoint-buffer, so it cannot continue exactly: remove it to train it again")
 
 
 def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, capsys):
