@@ -156,11 +156,11 @@ def test_reproduce_passes_the_checkpoint_options_to_the_trainer(tmp_path, capsys
     assert reproduce.main(common + ["--checkpoint-every", "0"]) == 2
     assert "--checkpoint-every must be >= 1 here" in capsys.readouterr().err
     assert reproduce.main(common + ["--no-checkpoint-buffer", "--checkpoint-every", "3"]) == 0
-    saved = checkpoint.manager(str(tmp_path / "runs" / "pendulum"), read_only=True)
+    run = tmp_path / "runs" / "pendulum"
+    saved = checkpoint.manager(str(run), read_only=True)
     assert list(saved.all_steps()) == [3, 5]  # every third epoch and the last (every epoch would leave 4, 5)
     assert checkpoint.restore_meta(saved, 5)["with_buffer"] is False
     saved.close()
-    run = tmp_path / "runs" / "pendulum"
     shutil.rmtree(run / "checkpoints" / "5")  # as if killed in epoch 4: its checkpoints cannot continue it exactly
     assert reproduce.main(common + ["--no-checkpoint-buffer", "--checkpoint-every", "3"]) == 2
     assert capsys.readouterr().err.strip() == (
