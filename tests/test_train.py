@@ -1,13 +1,18 @@
 """The training program: vmap over agents, one compilation, learning on pendulum."""
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from brax.envs.base import Env, State
 
 from jtroac.cli import Agent
 from jtroac.config import Config, preset
+from jtroac.exploration import exploration_mean
+from jtroac.networks import confidence_bound
 from jtroac.train import make_train, stack_agents, train
 
 TINY = Config(
@@ -77,6 +82,61 @@ def test_warmup_takes_no_gradient_steps_and_counts_no_exploration(trainer):
     assert int(summary["gradient_steps"][0]) == TINY.epoch_steps - TINY.warmup + 1
     assert int(summary["exploration_steps"][0]) == TINY.epoch_steps - TINY.warmup
     assert int(np.asarray(summary["action_histogram"])[0].sum()) == (TINY.epoch_steps - TINY.warmup)
+
+
+class Still(Env):
+    """Three actions, so that a wrong search moves in another direction, not only by another j
+    (one action leaves only the gradient's sign). The observation stays where reset drew it."""
+
+    def reset(self, rng):
+        obs = jax.random.normal(rng, (4,))
+        return State(pipeline_state=obs, obs=obs, reward=jnp.float32(0.0), done=jnp.float32(0.0))
+
+    def step(self, state, action):
+        return state.replace(reward=-jnp.sum(action**2))
+
+    observation_size, action_size, backend = 4, 3, "jax"
+
+
+def test_exploration_samples_around_the_ucb_step_of_the_current_critics():
+    """The trainer's search is Eq. 1 of the current critics (not the targets) at beta_UB (not
+    beta_LB), through the tanh (its gradient in pre-tanh space), and the action is drawn around
+    mu_E with pi_T's std. exploration.py is checked against hand-computed values elsewhere; this
+    checks what train.py hands it."""
+    trainer = make_train(dataclasses.replace(TINY, num_envs=8), env=Still())
+    hp = preset("troac").as_arrays()
+    state = trainer.init(jax.random.PRNGKey(3), hp)
+    learner = state.learner.replace(  # targets unlike the critics, so reading them would show
+        target_critic_params=jax.tree_util.tree_map(lambda p: -3.0 * p, state.learner.critic_params)
+    )
+    state = state.replace(learner=learner)
+    stepped, _ = jax.jit(trainer.agent_step)(state, hp, jnp.int32(TINY.warmup))  # an exploring step
+
+    nets = trainer.nets
+    obs = state.env.inner.obs  # TINY does not normalise observations
+    mu, std = nets.actor.apply(learner.actor_params, obs)
+    _, k_noise, _ = jax.random.split(state.key, 3)  # agent_step's split
+
+    def means(critic_params, beta, squash):
+        def one(o, m, s):
+            q_ub = lambda a: confidence_bound(nets.critic.apply(critic_params, o, squash(a)), beta)
+            return exploration_mean(
+                q_ub, m, s, delta=hp.delta, alpha=hp.alpha, max_backtracks=hp.max_backtracks, line_search=True
+            )[0]
+
+        return jax.vmap(one)(obs, mu, std)
+
+    expected = means(learner.critic_params, hp.beta_ub, jnp.tanh)
+    noise = std * jax.random.normal(k_noise, mu.shape)
+    np.testing.assert_allclose(stepped.previous_action, jnp.tanh(expected + noise), rtol=1e-5, atol=1e-6)
+    # each wrong wiring would have acted elsewhere, so the check above tells them apart
+    for wrong in (
+        mu,
+        means(learner.target_critic_params, hp.beta_ub, jnp.tanh),
+        means(learner.critic_params, hp.beta_lb, jnp.tanh),
+        means(learner.critic_params, hp.beta_ub, lambda a: a),
+    ):
+        assert np.abs(np.asarray(wrong - expected)).max() > 1e-2
 
 
 def test_updates_per_vector_step_follow_num_envs_times_utd():
