@@ -404,13 +404,16 @@ def train(
 
 
 def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> str:
+    """One console line per epoch: the mean returns over the seeds of each algorithm and grid
+    point (agent names without their `-seedN`, e.g. `oac-delta5`), in the agents' order."""
     parts = [f"epoch {epoch + 1}/{num_epochs}", f"steps {env_steps}"]
-    for algo in dict.fromkeys(a.algo for a in agents):
-        idx = [i for i, a in enumerate(agents) if a.algo == algo]
+    group = [a.name.rsplit("-seed", 1)[0] for a in agents]
+    for name in dict.fromkeys(group):
+        idx = [i for i, g in enumerate(group) if g == name]
         ev = np.nanmean(np.asarray(summaries["eval_return"])[idx])
         tr = np.asarray(summaries["train_return"])[idx]
         tr = np.nanmean(tr) if np.isfinite(tr).any() else float("nan")
-        parts.append(f"{algo} eval {ev:.1f} train {tr:.1f}")
+        parts.append(f"{name} eval {ev:.1f} train {tr:.1f}")
     parts.append(f"{timing['env_steps_per_s']:.0f} env steps/s")
     return " | ".join(parts)
 
@@ -448,7 +451,10 @@ def main(argv=None) -> int:
             extra={"args": dataclasses.asdict(args)},
             time_limit_s=args.time_limit,
         )
-    except (Diverged, ResumeError) as error:
+    except ResumeError as error:  # a run directory that cannot continue: refused like a bad option
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except Diverged as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     return 0

@@ -145,7 +145,7 @@ def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_p
     returns, _ = evaluate(str(out))
     assert set(returns) == {"sac-seed0", "troac-seed0"} and all(np.isfinite(r).all() for r in returns.values())
     capsys.readouterr()
-    assert main(["--resume", str(out)]) == 1
+    assert main(["--resume", str(out)]) == 2
     assert "--no-checkpoint-buffer" in capsys.readouterr().err
 
 

@@ -86,6 +86,18 @@ def test_a_sac_agent_ignores_a_delta_grid(tmp_path):
     assert names == ["sac-seed0", "sac-seed1", "oac-delta5-seed0", "oac-delta5-seed1", "oac-delta10-seed0", "oac-delta10-seed1"]
 
 
+def test_the_progress_line_averages_seeds_per_algorithm_and_grid_point():
+    from jtroac.cli import agents, parse
+    from jtroac.train import progress_line
+
+    sweep = agents(parse(["--algo", "sac,oac", "--delta", "5,10", "--seeds", "2"]))
+    summaries = {"eval_return": np.array([1.0, 3.0, 10.0, 20.0, 100.0, 300.0]),
+                 "train_return": np.array([np.nan, np.nan, 1.0, np.nan, 2.0, 4.0])}
+    line = progress_line(0, 3, 1000, sweep, summaries, {"env_steps_per_s": 50.0})
+    assert line == ("epoch 1/3 | steps 1000 | sac eval 2.0 train nan | oac-delta5 eval 15.0 train 1.0 | "
+                    "oac-delta10 eval 200.0 train 3.0 | 50 env steps/s")
+
+
 def test_epochs_of_warmup_only_are_not_mistaken_for_divergence(tmp_path):
     # 100-step epochs and 200 warm-up steps: epoch 0 takes no gradient step, so no losses
     args = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "100", "--warmup", "200", "--hidden", "8", "8",
