@@ -1,7 +1,5 @@
 """The training program: vmap over agents, one compilation, learning on pendulum."""
 
-import dataclasses
-
 import chex
 import jax
 import jax.numpy as jnp
@@ -103,7 +101,7 @@ def test_exploration_samples_around_the_ucb_step_of_the_current_critics():
     beta_LB), through the tanh (its gradient in pre-tanh space), and the action is drawn around
     mu_E with pi_T's std. exploration.py is checked against hand-computed values elsewhere; this
     checks what train.py hands it."""
-    trainer = make_train(dataclasses.replace(TINY, num_envs=8), env=Still())
+    trainer = make_train(Config(**{**TINY.__dict__, "num_envs": 8}), env=Still())
     hp = preset("troac").as_arrays()
     state = trainer.init(jax.random.PRNGKey(3), hp)
     learner = state.learner.replace(  # targets unlike the critics, so reading them would show
