@@ -105,10 +105,16 @@ IRRELEVANT = {"sac": {"delta", "beta_ub", "alpha", "K"}, "oac": {"alpha", "K"}, 
 
 @dataclasses.dataclass(frozen=True)
 class Agent:
-    name: str
+    name: str  # ALGO, the grid point's varied options, then -seedN (agents() below)
     algo: str
     seed: int
     hparams: HParams
+
+    @property
+    def group(self) -> str:
+        """The algorithm and grid point its seeds share: the name without `-seedN`
+        (jtroac.plot.group_of does the same for the names in metrics.csv, without importing jax)."""
+        return self.name.removesuffix(f"-seed{self.seed}")
 
 
 def _option(name: str) -> str:

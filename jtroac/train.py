@@ -405,9 +405,9 @@ def train(
 
 def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> str:
     """One console line per epoch: the mean returns over the seeds of each algorithm and grid
-    point (agent names without their `-seedN`, e.g. `oac-delta5`), in the agents' order."""
+    point (`Agent.group`, e.g. `oac-delta5`), in the agents' order."""
     parts = [f"epoch {epoch + 1}/{num_epochs}", f"steps {env_steps}"]
-    group = [a.name.rsplit("-seed", 1)[0] for a in agents]
+    group = [a.group for a in agents]
     for name in dict.fromkeys(group):
         idx = [i for i, g in enumerate(group) if g == name]
         ev = np.nanmean(np.asarray(summaries["eval_return"])[idx])
