@@ -408,10 +408,11 @@ def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> st
     point (`Agent.group`, e.g. `oac-delta5`), in the agents' order."""
     parts = [f"epoch {epoch + 1}/{num_epochs}", f"steps {env_steps}"]
     group = [a.group for a in agents]
+    eval_return, train_return = np.asarray(summaries["eval_return"]), np.asarray(summaries["train_return"])
     for name in dict.fromkeys(group):
         idx = [i for i, g in enumerate(group) if g == name]
-        ev = np.nanmean(np.asarray(summaries["eval_return"])[idx])
-        tr = np.asarray(summaries["train_return"])[idx]
+        ev = np.nanmean(eval_return[idx])
+        tr = train_return[idx]
         tr = np.nanmean(tr) if np.isfinite(tr).any() else float("nan")
         parts.append(f"{name} eval {ev:.1f} train {tr:.1f}")
     parts.append(f"{timing['env_steps_per_s']:.0f} env steps/s")
