@@ -21,7 +21,7 @@ set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" reproduce-hopper-256 bench-xla bench-paper bench-ceiling bench-profile-brax bench-brax bench-more reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper reproduce-all "
+stages=" bench-xla bench-paper reproduce-hopper-256 bench-ceiling bench-profile-brax bench-brax bench-more reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -77,10 +77,6 @@ no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
 # What no lease has measured yet comes first (docs/benchmarks.md, "ninth session"); the stages
 # measured before follow, so a longer lease measures them again beside the rest. Limits are about
 # twice a stage's expected time.
-# Issue 4's 15-minute target: 128 envs with an evaluation every 64k steps extrapolated to 15.1
-# min; twice the envs (half the physics steps per env step) and half the evaluations.
-stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
-  --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
 # Issue 4, XLA flags: jtroac's programs compiled with while loops and conditionals inside
 # command buffers (CUDA graphs) and without, in one process (bench.py's XLA_VARIANTS; jtroac's
 # compiler options only, so Brax is not run): one agent and the 3 x 5 sweep in the paper's regime,
@@ -89,6 +85,10 @@ stage bench-xla 900 python3 experiments/bench.py --parts xla --out "$out/bench-x
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
+# Issue 4's 15-minute target through reproduce.py, an evaluation every 128k steps. The sweep alone
+# at 256 envs (an evaluation every 64k) ran on 2026-12-17: 14.0 min extrapolated (docs/benchmarks.md).
+stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
+  --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
 # Issue 4: the MJX ceiling at the training runs' batch sizes, batch 1 first, with jtroac's resets,
 # one vmap, and Brax's training wrappers beside the raw env (where jtroac trails Brax: batch 1).
 stage bench-ceiling 420 python3 experiments/bench.py --parts ceiling --out "$out/bench-ceiling"

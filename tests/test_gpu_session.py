@@ -89,12 +89,13 @@ def gone(pid: int) -> bool:
 
 
 def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_and_its_stage(tmp_path):
-    # the imports check passes, reproduce.py fails at once, every bench runs for a minute
+    # the imports check passes, reproduce.py fails at once, the bench stage after it runs for a minute
     pids = tmp_path / "pids"
     env = fake_bin(tmp_path, f'case "$1" in -c) exit 0;; experiments/reproduce.py) echo no module; exit 1;; esac\n'
                              f'echo $$ >> {pids}; sleep 60')
     out, tarball = tmp_path / "gpu", tmp_path / "gpu.tgz"
-    session = subprocess.Popen(["bash", SCRIPT, str(out)], env=env, stdout=subprocess.DEVNULL, start_new_session=True)
+    session = subprocess.Popen(["bash", SCRIPT, str(out), "reproduce-hopper-256", "bench-ceiling"], env=env,
+                               stdout=subprocess.DEVNULL, start_new_session=True)
     try:
         # a poll of 10 minutes: its subprocess limit fails the test unless the failure ends it early
         result = poll(out, tarball)
@@ -116,11 +117,12 @@ def test_a_poll_returns_as_soon_as_a_stage_fails_and_a_term_stops_the_session_an
 
 
 def test_the_first_poll_reports_a_stage_that_failed_before_it_began(tmp_path):
-    # reproduce.py fails at once, every bench runs for a minute; the poll starts only after the
+    # reproduce.py fails at once, the bench stage after it runs for a minute; the poll starts only after the
     # failure, as it may when the session's first stage fails in its first moments
     env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; experiments/reproduce.py) exit 1;; esac; sleep 60')
     out = tmp_path / "gpu"
-    session = subprocess.Popen(["bash", SCRIPT, str(out)], env=env, stdout=subprocess.DEVNULL, start_new_session=True)
+    session = subprocess.Popen(["bash", SCRIPT, str(out), "reproduce-hopper-256", "bench-ceiling"], env=env,
+                               stdout=subprocess.DEVNULL, start_new_session=True)
     try:
         assert wait_until(lambda: (out / "reproduce-hopper-256.rc").exists())
         result = poll(out, tmp_path / "gpu.tgz", timeout=60)  # within a minute: before the bench stage ends
