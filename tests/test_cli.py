@@ -3,12 +3,15 @@
 import datetime
 import json
 import os
+import re
+import shlex
 
 import jax
 import numpy as np
 import pandas as pd
 import pytest
 
+from jtroac import cli
 from jtroac.train import main
 
 TINY = [
@@ -146,3 +149,15 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
     assert main(["--resume", str(short)]) == 0  # finished: nothing to train, and it says so
     assert f"{short} is already complete: all 2 epochs are done" in capsys.readouterr().out
     assert len(pd.read_csv(short / "metrics.csv")) == 2
+
+
+def test_every_training_command_of_the_readme_is_a_valid_run():
+    # The README's commands are what users paste: each must pass the CLI's checks (a sweep whose
+    # --steps is no multiple of its epochs, say, would be refused). --resume needs a run, --help none.
+    readme = open(os.path.join(os.path.dirname(os.path.dirname(__file__)), "README.md")).read()
+    commands = re.findall(r"python3? -m jtroac\.train ([^\n`]*)", readme.replace("\\\n", " "))
+    runs = [shlex.split(c, comments=True) for c in commands if "--resume" not in c and "--help" not in c]
+    assert len(runs) >= 4
+    for args in runs:
+        parsed = cli.parse(args)
+        assert cli.config(parsed).num_epochs >= 1 and cli.agents(parsed), args
