@@ -21,7 +21,7 @@ set -u
 cd "$(dirname "$0")/.." || exit 1  # the repository root: the stages' paths are relative to it
 out=${1:-/tmp/gpu}
 only=" ${*:2} "  # the stages asked for; blank: all
-stages=" bench-xla bench-paper reproduce-hopper-256 bench-ceiling bench-profile-brax bench-brax bench-more reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper reproduce-all "
+stages=" bench-xla bench-paper repeat repeat-deterministic reproduce-hopper-256 bench-ceiling bench-profile-brax bench-brax bench-more reproduce-halfcheetah reproduce-ant bench-profile-paper reproduce-hopper-fast reproduce-hopper reproduce-all "
 for name in "${@:2}"; do
   [[ "$stages" == *" $name "* ]] || { echo "unknown stage '$name'; choose from:$stages"; exit 2; }
 done
@@ -85,6 +85,13 @@ stage bench-xla 900 python3 experiments/bench.py --parts xla --out "$out/bench-x
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
+# The README's reproducibility: one small hopper config trained twice, compared bit for bit (two
+# sweeps that differed only in an XLA flag diverged from the first epoch, 2026-12-17), then the
+# same under XLA's deterministic GPU ops (about 2.5 minutes each).
+repeat_args=(-- --algo sac,troac --env hopper --num-envs 16 --steps 32000 --epoch-steps 16000 --checkpoint-every 0)
+stage repeat 420 python3 experiments/repeat.py --out "$out/repeat" "${repeat_args[@]}"
+stage repeat-deterministic 420 python3 experiments/repeat.py --out "$out/repeat-deterministic" --deterministic-ops \
+  "${repeat_args[@]}"
 # Issue 4's 15-minute target through reproduce.py, an evaluation every 128k steps. The sweep alone
 # at 256 envs (an evaluation every 64k) ran on 2026-12-17: 14.0 min extrapolated (docs/benchmarks.md).
 stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \

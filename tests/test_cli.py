@@ -10,6 +10,7 @@ import jax
 import numpy as np
 import pandas as pd
 import pytest
+import repeat  # experiments/ is on the path: conftest.py
 
 from jtroac import cli
 from jtroac.train import main
@@ -154,10 +155,14 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
 def test_every_training_command_of_the_readme_is_a_valid_run():
     # The README's commands are what users paste: each must pass the CLI's checks (a sweep whose
     # --steps is no multiple of its epochs, say, would be refused). --resume needs a run, --help none.
-    readme = open(os.path.join(os.path.dirname(os.path.dirname(__file__)), "README.md")).read()
-    commands = re.findall(r"python3? -m jtroac\.train ([^\n`]*)", readme.replace("\\\n", " "))
+    readme = open(os.path.join(os.path.dirname(os.path.dirname(__file__)), "README.md")).read().replace("\\\n", " ")
+    commands = re.findall(r"python3? -m jtroac\.train ([^\n`]*)", readme)
     runs = [shlex.split(c, comments=True) for c in commands if "--resume" not in c and "--help" not in c]
     assert len(runs) >= 4
     for args in runs:
         parsed = cli.parse(args)
         assert cli.config(parsed).num_epochs >= 1 and cli.agents(parsed), args
+    repeats = re.findall(r"python3? experiments/repeat\.py ([^\n`]*)", readme)
+    assert repeats
+    for command in repeats:
+        assert repeat.main(["--check", *shlex.split(command, comments=True)]) == 0, command

@@ -8,6 +8,7 @@ import subprocess
 import time
 
 import bench  # experiments/ is on the path: conftest.py
+import repeat
 import reproduce
 from jtroac.cli import ALGOS
 
@@ -64,6 +65,8 @@ def test_every_stage_runs_once_in_order_and_its_command_validates(tmp_path, caps
         script, args = command[0], command[1:]
         if script == "experiments/reproduce.py":
             assert reproduce.main(args + ["--check"]) == 0, " ".join(command)
+        elif script == "experiments/repeat.py":
+            assert repeat.main(["--check", *args]) == 0, " ".join(command)
         else:
             assert script == "experiments/bench.py"
             values = dict(zip(args[::2], args[1::2]))

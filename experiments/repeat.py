@@ -1,0 +1,110 @@
+"""Train one config twice and say whether the two runs agree bit for bit: where a device breaks
+the reproducibility the README promises.
+
+    python experiments/repeat.py --out DIR [--deterministic-ops] -- --algo sac --env hopper --num-envs 16 ...
+
+Each run is a process of its own (`python -m jtroac.train ARGS --out DIR/run-1`, then `run-2`), as
+a user's two runs are. The comparison covers every learning column of metrics.csv (all but the
+timings) and every array of histograms.npz. It prints whether they agree and, if not, the first
+epoch, agent and column that differ and which columns and histograms do; DIR/repeat.json keeps
+the same. `--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to both runs' XLA_FLAGS
+(deterministic GPU scatter-adds and reductions, at some cost in speed). Exit 0 whether or not the
+runs agree (a difference is a finding), 1 when a run fails, 2 for bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+
+from jtroac import cli
+from jtroac.train import TIMING
+
+DETERMINISTIC_OPS = "--xla_gpu_deterministic_ops=true"
+
+
+def learning_metrics(run_dir: str) -> pd.DataFrame:
+    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=list(TIMING))
+
+
+def same_array(a: np.ndarray, b: np.ndarray) -> bool:
+    return np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")  # a NaN in both runs agrees
+
+
+def differences(first: str, second: str) -> dict:
+    """What differs between two run directories of one config: `same` (bool), `rows`, and where
+    they differ: `first_difference` (epoch, agent, column and both values), `columns` and
+    `histograms` (names)."""
+    a, b = learning_metrics(first), learning_metrics(second)
+    if list(a.columns) != list(b.columns) or len(a) != len(b):
+        raise ValueError(f"{first} and {second} are not runs of one config: their metrics.csv differ in shape")
+    unequal = pd.DataFrame({c: ~((a[c] == b[c]) | (a[c].isna() & b[c].isna())) for c in a.columns})
+    columns = [c for c in a.columns if unequal[c].any()]
+    first_difference = None
+    if columns:
+        row = int(np.flatnonzero(unequal.any(axis=1).to_numpy())[0])
+        column = next(c for c in a.columns if unequal[c].iloc[row])
+        first_difference = {"epoch": int(a["epoch"].iloc[row]), "agent": str(a["agent"].iloc[row]),
+                            "column": column, "values": [a[column].iloc[row].item(), b[column].iloc[row].item()]}
+    with np.load(os.path.join(first, "histograms.npz")) as ha, np.load(os.path.join(second, "histograms.npz")) as hb:
+        histograms = [k for k in ha.files if k not in hb.files or not same_array(ha[k], hb[k])]
+    return {"same": not columns and not histograms, "rows": len(a), "first_difference": first_difference,
+            "columns": columns, "histograms": histograms}
+
+
+def summary(result: dict) -> str:
+    if result["same"]:
+        return f"identical: {result['rows']} rows of metrics.csv (all but the timings) and every histogram"
+    lines = ["differ:"]
+    if result["first_difference"]:
+        d = result["first_difference"]
+        lines.append(f"  first at epoch {d['epoch']}, agent {d['agent']}, {d['column']}: "
+                     f"{d['values'][0]!r} against {d['values'][1]!r}")
+        lines.append(f"  columns: {', '.join(result['columns'])}")
+    if result["histograms"]:
+        lines.append(f"  histograms: {', '.join(result['histograms'])}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, help="directory for run-1, run-2 and repeat.json")
+    parser.add_argument("--deterministic-ops", action="store_true", help=f"add {DETERMINISTIC_OPS} to XLA_FLAGS")
+    parser.add_argument("--check", action="store_true", help="only validate the trainer's options")
+    parser.add_argument("train_args", nargs=argparse.REMAINDER, help="-- then the options of jtroac.train")
+    args = parser.parse_args(argv)
+    train_args = args.train_args[1:] if args.train_args[:1] == ["--"] else args.train_args
+    if "--out" in train_args or "--resume" in train_args:
+        parser.error("the trainer's --out and --resume are this script's to set")
+    try:
+        parsed = cli.parse(train_args + ["--out", os.path.join(args.out, "run-1")])
+        cli.config(parsed), cli.agents(parsed)
+    except cli.UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    if args.check:
+        return 0
+    env = dict(os.environ)
+    if args.deterministic_ops:
+        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {DETERMINISTIC_OPS}".strip()
+    runs = [os.path.join(args.out, f"run-{i}") for i in (1, 2)]
+    for run in runs:
+        if subprocess.run([sys.executable, "-m", "jtroac.train", *train_args, "--out", run], env=env).returncode:
+            print(f"error: the run into {run} failed", file=sys.stderr)
+            return 1
+    result = differences(*runs)
+    result.update(train_args=train_args, xla_flags=env.get("XLA_FLAGS", ""))
+    with open(os.path.join(args.out, "repeat.json"), "w") as f:
+        json.dump(result, f, indent=2)
+    print(summary(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
