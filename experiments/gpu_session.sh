@@ -86,8 +86,8 @@ stage bench-xla 900 python3 experiments/bench.py --parts xla --out "$out/bench-x
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
 # The README's reproducibility: one small hopper config trained twice, compared bit for bit (two
-# sweeps that differed only in an XLA flag diverged from the first epoch, 2026-12-17), then the
-# same under XLA's deterministic GPU ops (about 2.5 minutes each).
+# sweeps that differed in an XLA flag and --steps diverged from the first epoch, 2026-12-17), then
+# the same under XLA's deterministic GPU ops (about 2.5 minutes each).
 repeat_args=(-- --algo sac,troac --env hopper --num-envs 16 --steps 32000 --epoch-steps 16000 --checkpoint-every 0)
 stage repeat 420 python3 experiments/repeat.py --out "$out/repeat" "${repeat_args[@]}"
 stage repeat-deterministic 420 python3 experiments/repeat.py --out "$out/repeat-deterministic" --deterministic-ops \

@@ -3,13 +3,15 @@ the reproducibility the README promises.
 
     python experiments/repeat.py --out DIR [--deterministic-ops] -- --algo sac --env hopper --num-envs 16 ...
 
-Each run is a process of its own (`python -m jtroac.train ARGS --out DIR/run-1`, then `run-2`), as
-a user's two runs are. The comparison covers every learning column of metrics.csv (all but the
-timings) and every array of histograms.npz. It prints whether they agree and, if not, the first
-epoch, agent and column that differ and which columns and histograms do; DIR/repeat.json keeps
-the same. `--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to both runs' XLA_FLAGS
-(deterministic GPU scatter-adds and reductions, at some cost in speed). Exit 0 whether or not the
-runs agree (a difference is a finding), 1 when a run fails, 2 for bad options.
+Each run is a process of its own (`python -m jtroac.train ARGS --out DIR/run-1`, then `run-2`)
+that compiles its own programs, as a user's two runs do. The comparison covers every learning
+column of metrics.csv (all but the timings) and every array of histograms.npz. It prints whether
+they agree and, if not, the first epoch, agent and column that differ and which columns and
+histograms do; a run that fails where the other does not (a NaN, say) is a difference too.
+DIR/repeat.json keeps the same. `--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to
+both runs' XLA_FLAGS (deterministic GPU scatter-adds and reductions, at some cost in speed).
+Exit 0 whether or not the runs agree (a difference is a finding), 1 when both runs fail, 2 for
+bad options.
 """
 
 from __future__ import annotations
@@ -37,6 +39,12 @@ def same_array(a: np.ndarray, b: np.ndarray) -> bool:
     return np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")  # a NaN in both runs agrees
 
 
+def plain(value):
+    """A metrics.csv cell as JSON writes it: a Python number or string, NaN as "nan"."""
+    value = value.item() if hasattr(value, "item") else value
+    return "nan" if isinstance(value, float) and value != value else value
+
+
 def differences(first: str, second: str) -> dict:
     """What differs between two run directories of one config: `same` (bool), `rows`, and where
     they differ: `first_difference` (epoch, agent, column and both values), `columns` and
@@ -51,9 +59,10 @@ def differences(first: str, second: str) -> dict:
         row = int(np.flatnonzero(unequal.any(axis=1).to_numpy())[0])
         column = next(c for c in a.columns if unequal[c].iloc[row])
         first_difference = {"epoch": int(a["epoch"].iloc[row]), "agent": str(a["agent"].iloc[row]),
-                            "column": column, "values": [a[column].iloc[row].item(), b[column].iloc[row].item()]}
+                            "column": column, "values": [plain(a[column].iloc[row]), plain(b[column].iloc[row])]}
     with np.load(os.path.join(first, "histograms.npz")) as ha, np.load(os.path.join(second, "histograms.npz")) as hb:
-        histograms = [k for k in ha.files if k not in hb.files or not same_array(ha[k], hb[k])]
+        names = sorted(set(ha.files) | set(hb.files))
+        histograms = [k for k in names if k not in ha.files or k not in hb.files or not same_array(ha[k], hb[k])]
     return {"same": not columns and not histograms, "rows": len(a), "first_difference": first_difference,
             "columns": columns, "histograms": histograms}
 
@@ -62,12 +71,14 @@ def summary(result: dict) -> str:
     if result["same"]:
         return f"identical: {result['rows']} rows of metrics.csv (all but the timings) and every histogram"
     lines = ["differ:"]
-    if result["first_difference"]:
+    if result.get("failed"):
+        lines.append(f"  only {result['failed']} failed (exit codes {result['returncodes']})")
+    if result.get("first_difference"):
         d = result["first_difference"]
         lines.append(f"  first at epoch {d['epoch']}, agent {d['agent']}, {d['column']}: "
                      f"{d['values'][0]!r} against {d['values'][1]!r}")
         lines.append(f"  columns: {', '.join(result['columns'])}")
-    if result["histograms"]:
+    if result.get("histograms"):
         lines.append(f"  histograms: {', '.join(result['histograms'])}")
     return "\n".join(lines)
 
@@ -91,14 +102,21 @@ def main(argv=None) -> int:
     if args.check:
         return 0
     env = dict(os.environ)
+    # Each run compiles its own programs, as two users' runs would: a shared persistent cache
+    # would hand the second run the first one's executable and hide what compiling changes.
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
     if args.deterministic_ops:
         env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {DETERMINISTIC_OPS}".strip()
     runs = [os.path.join(args.out, f"run-{i}") for i in (1, 2)]
-    for run in runs:
-        if subprocess.run([sys.executable, "-m", "jtroac.train", *train_args, "--out", run], env=env).returncode:
-            print(f"error: the run into {run} failed", file=sys.stderr)
-            return 1
-    result = differences(*runs)
+    codes = [subprocess.run([sys.executable, "-m", "jtroac.train", *train_args, "--out", run], env=env).returncode
+             for run in runs]
+    if all(codes):
+        print(f"error: both runs failed (exit codes {codes}); see their output above", file=sys.stderr)
+        return 1
+    if any(codes):  # one run stopped (a NaN, say) where the other went on: a difference too
+        result = {"same": False, "failed": runs[0] if codes[0] else runs[1], "returncodes": codes}
+    else:
+        result = differences(*runs)
     result.update(train_args=train_args, xla_flags=env.get("XLA_FLAGS", ""))
     with open(os.path.join(args.out, "repeat.json"), "w") as f:
         json.dump(result, f, indent=2)
