@@ -26,13 +26,9 @@ import numpy as np
 import pandas as pd
 
 from jtroac import cli
-from jtroac.train import TIMING
+from jtroac.train import learning_metrics
 
 DETERMINISTIC_OPS = "--xla_gpu_deterministic_ops=true"
-
-
-def learning_metrics(run_dir: str) -> pd.DataFrame:
-    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=list(TIMING))
 
 
 def same_array(a: np.ndarray, b: np.ndarray) -> bool:

@@ -228,6 +228,13 @@ def make_train(config: Config, env=None) -> Trainer:
 TIMING = ("epoch_seconds", "train_seconds", "eval_seconds", "compile_seconds", "env_steps_per_s")
 
 
+def learning_metrics(run_dir: str):
+    """A run's metrics.csv without the TIMING columns: what two runs of one config share."""
+    import pandas as pd  # for readers of finished runs only: training itself does not need it
+
+    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=list(TIMING))
+
+
 class Diverged(RuntimeError):
     """An agent's losses or returns stopped being finite."""
 

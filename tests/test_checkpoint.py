@@ -17,7 +17,7 @@ from jtroac.cli import Agent
 from jtroac.config import Config, preset
 from jtroac.envs import Pendulum
 from jtroac.evaluate import evaluate
-from jtroac.train import TIMING, Diverged, main, train
+from jtroac.train import Diverged, learning_metrics, main, train
 
 RUN = [
     "--algo", "sac,troac", "--env", "pendulum", "--steps", "6000", "--epoch-steps", "2000", "--warmup", "500",
@@ -30,10 +30,6 @@ def cli(*args, **kwargs):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "jtroac.train", *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs)
-
-
-def learning_metrics(run_dir):
-    return pd.read_csv(os.path.join(run_dir, "metrics.csv")).drop(columns=list(TIMING))
 
 
 @pytest.mark.slow

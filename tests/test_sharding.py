@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from jtroac.evaluate import evaluate
-from jtroac.train import TIMING
+from jtroac.train import learning_metrics
 
 RUN = ["-m", "jtroac.train", "--algo", "sac,troac", "--seeds", "2", "--env", "pendulum", "--steps", "400",
        "--epoch-steps", "200", "--warmup", "100", "--hidden", "16", "16", "--batch-size", "16",
@@ -33,8 +33,7 @@ def test_four_devices_train_the_same_agents_as_one(tmp_path):
     assert four.returncode == 0, out_four
     assert one.returncode == 0, out_one
     assert "on 4 device(s)" in out_four and "on 1 device(s)" in out_one
-    a = pd.read_csv(tmp_path / "four" / "metrics.csv").drop(columns=list(TIMING))
-    b = pd.read_csv(tmp_path / "one" / "metrics.csv").drop(columns=list(TIMING))
+    a, b = learning_metrics(tmp_path / "four"), learning_metrics(tmp_path / "one")
     pd.testing.assert_frame_equal(a, b, rtol=1e-4, atol=1e-4)
     assert jax.device_count() == 1
     returns, epochs = evaluate(str(tmp_path / "four"))
