@@ -483,6 +483,7 @@ def fmt(value, spec: str) -> str:
 
 PARTS = ("paper", "sweep", "brax", "fast", "xla", "learner", "search", "ceiling", "profile")
 PROFILE_REGIMES = ("paper", "brax")
+XLA_REGIMES = ("paper", "sweep", "brax")  # part xla: 1 agent at 1 env, 15 agents at 1 env, Brax's settings
 MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no pendulum
 
 
@@ -500,6 +501,9 @@ def main(argv=None):
     parser.add_argument("--profile-regimes", default=",".join(PROFILE_REGIMES),
                         help=f"comma-separated, of {', '.join(PROFILE_REGIMES)}: the runs part profile traces, "
                              "in order (one per process keeps one hang from taking the other)")
+    parser.add_argument("--xla-regimes", default=",".join(XLA_REGIMES),
+                        help=f"comma-separated, of {', '.join(XLA_REGIMES)}: the runs part xla times under each "
+                             "XLA setting (fewer for a short lease)")
     parser.add_argument("--out", default="bench-out")
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
@@ -510,11 +514,15 @@ def main(argv=None):
     if needs_mjx and args.env not in MJX_ENVS:
         parser.error(f"--env {args.env}: parts {', '.join(needs_mjx)} run Brax's trainer or MJX's solver settings; "
                      f"choose --env from {', '.join(MJX_ENVS)}")
-    regimes = [r for r in args.profile_regimes.split(",") if r]
-    unknown = sorted(set(regimes) - set(PROFILE_REGIMES))
-    if unknown or not regimes:
-        parser.error(f"--profile-regimes: unknown {', '.join(unknown) or 'none given'}; "
-                     f"choose from {', '.join(PROFILE_REGIMES)}")
+    def regimes_of(option, choices):
+        chosen = [r for r in getattr(args, option.strip("-").replace("-", "_")).split(",") if r]
+        unknown = sorted(set(chosen) - set(choices))
+        if unknown or not chosen:
+            parser.error(f"{option}: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(choices)}")
+        return chosen
+
+    profile_regimes = regimes_of("--profile-regimes", PROFILE_REGIMES)
+    xla_regimes = regimes_of("--xla-regimes", XLA_REGIMES)
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
@@ -566,10 +574,10 @@ def main(argv=None):
                      epoch_steps=args.epoch_steps, physics="fast")
     if "xla" in parts:  # jtroac alone under each of XLA_VARIANTS, the first the others' baseline
         paper_epochs = dict(paper, epoch_steps=args.paper_epoch_steps)
-        for run_algos, seeds, label, settings in (
-                ("sac", 1, "paper regime", paper_epochs),
-                ("sac,oac,troac", 5, "sweep, paper regime", paper_epochs),
-                ("sac", 1, "brax hopper settings", dict(brax_like, epoch_steps=args.epoch_steps))):
+        xla_runs = {"paper": ("sac", 1, "paper regime", paper_epochs),
+                    "sweep": ("sac,oac,troac", 5, "sweep, paper regime", paper_epochs),
+                    "brax": ("sac", 1, "brax hopper settings", dict(brax_like, epoch_steps=args.epoch_steps))}
+        for run_algos, seeds, label, settings in (xla_runs[r] for r in xla_regimes):
             for i, (name, options) in enumerate(XLA_VARIANTS.items()):
                 result = jtroac_run(args.env, run_algos, seeds, f"{label}, {name}", compiler_options=options, **settings)
                 result["compiler_options"] = options
@@ -592,7 +600,7 @@ def main(argv=None):
     # where the time of a step goes: the paper's regime and Brax's settings. 300 steps of batch 1
     # make a trace of some 10^5 kernels: enough, and small. A full-size replay buffer, so that
     # sampling costs what it costs in a real run.
-    for regime in regimes if "profile" in parts else ():
+    for regime in profile_regimes if "profile" in parts else ():
         if regime == "paper":
             record(profile_run(args.env, "troac", 1, "paper regime", os.path.join(args.out, "trace-paper"),
                                epoch_steps=300, buffer_size=1_000_000, **dict(paper, warmup=256)))

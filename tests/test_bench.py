@@ -174,11 +174,19 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
                                                    {"xla brax hopper settings": 1.5}]
     assert all(r["compiler_options"] in variants for r in results)
 
+    calls.clear()  # --xla-regimes: only those runs, in the order given
+    bench.main(["--parts", "xla", "--env", "pendulum", "--paper-epoch-steps", "10", "--xla-regimes", "sweep,paper",
+                "--out", str(tmp_path)])
+    assert calls == [("sac,oac,troac", 5, variants[0], 10), ("sac,oac,troac", 5, variants[1], 10),
+                     ("sac", 1, variants[0], 10), ("sac", 1, variants[1], 10)]
+
 
 @pytest.mark.parametrize("options, message", [
     (["--parts", "search,fast", "--env", "pendulum"], "--env pendulum: parts fast run Brax's trainer or MJX's solver"),
     (["--parts", "speed"], "--parts: unknown speed; choose from paper, sweep"),
     (["--env", "cartpole"], "argument --env: invalid choice: 'cartpole'"),
+    (["--xla-regimes", "paper,fast"], "--xla-regimes: unknown fast; choose from paper, sweep, brax"),
+    (["--profile-regimes", ","], "--profile-regimes: unknown none given; choose from paper, brax"),
 ])
 def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
     import bench
