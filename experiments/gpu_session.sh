@@ -79,9 +79,10 @@ no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
 # twice a stage's expected time.
 # Issue 4, XLA flags: jtroac's programs compiled with while loops and conditionals inside
 # command buffers (CUDA graphs) and without, in one process (bench.py's XLA_VARIANTS; jtroac's
-# compiler options only, so Brax is not run): one agent and the 3 x 5 sweep in the paper's regime,
-# where MJX's solver loops bound the step, and Brax's hopper settings (about 8 minutes).
-stage bench-xla 900 python3 experiments/bench.py --parts xla --out "$out/bench-xla"
+# compiler options only, so Brax is not run): the 3 x 5 sweep first (the target closest to its
+# line), then one agent, both in the paper's regime, where MJX's solver loops bound the step;
+# then Brax's hopper settings (about 8 minutes in all).
+stage bench-xla 900 python3 experiments/bench.py --parts xla --xla-regimes sweep,paper,brax --out "$out/bench-xla"
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
 # 3 x 5 sweep (about 6.5 minutes).
 stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"

@@ -73,6 +73,7 @@ def test_every_stage_runs_once_in_order_and_its_command_validates(tmp_path, caps
             assert set(values["--parts"].split(",")) <= set(bench.PARTS), " ".join(command)
             assert set(values.get("--algos", "sac").split(",")) <= set(ALGOS), " ".join(command)
             assert set(values.get("--profile-regimes", "paper").split(",")) <= set(bench.PROFILE_REGIMES)
+            assert set(values.get("--xla-regimes", "paper").split(",")) <= set(bench.XLA_REGIMES)
     assert "error" not in capsys.readouterr().err
 
 
