@@ -514,15 +514,15 @@ def main(argv=None):
     if needs_mjx and args.env not in MJX_ENVS:
         parser.error(f"--env {args.env}: parts {', '.join(needs_mjx)} run Brax's trainer or MJX's solver settings; "
                      f"choose --env from {', '.join(MJX_ENVS)}")
-    def regimes_of(option, choices):
-        chosen = [r for r in getattr(args, option.strip("-").replace("-", "_")).split(",") if r]
+    def regimes_of(option, value, choices):
+        chosen = [r for r in value.split(",") if r]
         unknown = sorted(set(chosen) - set(choices))
         if unknown or not chosen:
             parser.error(f"{option}: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(choices)}")
         return chosen
 
-    profile_regimes = regimes_of("--profile-regimes", PROFILE_REGIMES)
-    xla_regimes = regimes_of("--xla-regimes", XLA_REGIMES)
+    profile_regimes = regimes_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
+    xla_regimes = regimes_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
