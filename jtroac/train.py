@@ -214,6 +214,7 @@ def make_train(config: Config, env=None) -> Trainer:
         summaries = jax.vmap(metrics.summarize)(states.acc)
         summaries["eval_return"] = eval_returns.mean(-1)
         summaries["eval_return_std"] = eval_returns.std(-1)
+        summaries[FINITE_STATE] = jax.vmap(finite_state)(states)
         fresh = jax.vmap(lambda _: metrics.init(env.action_size, config.k_max))(states.key)
         return states.replace(key=keys[:, 0], acc=fresh), summaries
 
@@ -247,6 +248,18 @@ class ResumeError(RuntimeError):
 # learner's figures are NaN in an epoch with no gradient step (all warm-up).
 MUST_BE_FINITE = ("eval_return",)
 LEARNER_MUST_BE_FINITE = ("critic_loss", "actor_loss", "temperature")
+# finish_epoch's per-agent flag that the state a checkpoint would save is finite; not a metric.
+FINITE_STATE = "finite_state"
+
+
+def finite_state(state: AgentState) -> jax.Array:
+    """Whether every float a checkpoint saves and training reads again is finite: the learner,
+    the replay buffer, the observation statistics and the envs' observations and returns. The
+    epoch's mean losses cannot show this: they are taken before each update, so the last update
+    of an epoch, or the last transitions stored, could go NaN unseen."""
+    parts = (state.learner, state.buffer.data, state.obs_stats, state.env.inner.obs, state.env.episode_return)
+    leaves = [x for x in jax.tree_util.tree_leaves(parts) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return jnp.stack([jnp.isfinite(x).all() for x in leaves]).all()
 
 
 def stack_agents(agents) -> tuple[jax.Array, HParams]:
@@ -256,16 +269,23 @@ def stack_agents(agents) -> tuple[jax.Array, HParams]:
     return keys, hparams
 
 
-def check_finite(agents, epoch: int, summaries: dict):
+def check_finite(agents, epoch: int, summaries: dict, state_finite):
+    """Raises Diverged naming the first agent whose figures or state (`finite_state`) are not finite."""
     learned = np.asarray(summaries["gradient_steps"]) > 0
-    for field in MUST_BE_FINITE + LEARNER_MUST_BE_FINITE:
+    ended = np.asarray(summaries["train_episodes"]) > 0
+    # counted from 1 like the progress line and "after epoch N"; metrics.csv counts from 0
+    when = f"in epoch {epoch + 1} (metrics.csv epoch {epoch})"
+    for field in MUST_BE_FINITE + LEARNER_MUST_BE_FINITE + ("train_return",):
         bad = ~np.isfinite(np.asarray(summaries[field]))
         if field in LEARNER_MUST_BE_FINITE:
             bad &= learned
+        if field == "train_return":
+            bad &= ended
         for i in np.flatnonzero(bad):
-            # counted from 1 like the progress line and "after epoch N"; metrics.csv counts from 0
-            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} in epoch {epoch + 1} "
-                           f"(metrics.csv epoch {epoch})")
+            raise Diverged(f"agent {agents[i].name} produced a non-finite {field} {when}")
+    for i in np.flatnonzero(~np.asarray(state_finite)):
+        raise Diverged(f"agent {agents[i].name}'s state (network weights, replay buffer or environments) "
+                       f"holds a non-finite value {when}")
 
 
 class Prepared(NamedTuple):
@@ -376,6 +396,7 @@ def train(
         train_s = time.perf_counter() - start
         states, summaries = finish_fn(states)
         summaries = gather(summaries)
+        state_finite = summaries.pop(FINITE_STATE)
         seconds = time.perf_counter() - start
         env_steps = (epoch + 1) * config.steps_per_epoch * config.num_envs
         timing = {  # the columns of TIMING
@@ -391,7 +412,7 @@ def train(
         rows.extend(new_rows)
         log(progress_line(epoch, num_epochs, env_steps, agents, summaries, timing))
         try:
-            check_finite(agents, epoch, summaries)
+            check_finite(agents, epoch, summaries, state_finite)
         except Diverged as error:
             kept = checkpoint.latest(mngr) if mngr else None
             where = f"the last good checkpoint (after epoch {kept}) is kept" if kept else "no checkpoint was saved"
@@ -410,6 +431,13 @@ def train(
     return rows
 
 
+def mean_of_finite(values) -> float:
+    """The mean of the finite values (NaN when none is, with no warning): NaN marks an agent with no
+    episode in the epoch, or one that diverged, which the line after it names."""
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else float("nan")
+
+
 def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> str:
     """One console line per epoch: the mean returns over the seeds of each algorithm and grid
     point (`Agent.group`, e.g. `oac-delta5`), in the agents' order."""
@@ -418,10 +446,7 @@ def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> st
     eval_return, train_return = np.asarray(summaries["eval_return"]), np.asarray(summaries["train_return"])
     for name in dict.fromkeys(group):
         idx = [i for i, g in enumerate(group) if g == name]
-        ev = np.nanmean(eval_return[idx])
-        tr = train_return[idx]
-        tr = np.nanmean(tr) if np.isfinite(tr).any() else float("nan")
-        parts.append(f"{name} eval {ev:.1f} train {tr:.1f}")
+        parts.append(f"{name} eval {mean_of_finite(eval_return[idx]):.1f} train {mean_of_finite(train_return[idx]):.1f}")
     parts.append(f"{timing['env_steps_per_s']:.0f} env steps/s")
     return " | ".join(parts)
 

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 import pytest
@@ -165,3 +166,27 @@ def test_a_run_that_goes_nan_stops_naming_agent_and_epoch_and_keeps_the_last_goo
         train(longer, agents, run_dir=run_dir, checkpoint_every=1, resume=True, env=NanPendulum(),
               log=lambda line: None)
     assert checkpoint.latest(checkpoint.manager(run_dir)) == 2
+
+
+class NanObservationPendulum(Pendulum):
+    """NaN observations after every step, while rewards, returns and (with the action's NaN
+    taken as no torque) the evaluation stay finite: only the stored transitions show it."""
+
+    def step(self, state, action):
+        state = super().step(state, jnp.nan_to_num(action))
+        return state.replace(obs=state.obs * np.nan)
+
+
+def test_a_non_finite_state_behind_finite_figures_stops_the_run_before_its_checkpoint(tmp_path):
+    # The first epoch is all warm-up: no loss is computed, so only the replay buffer holds the NaNs.
+    config = Config(env="pendulum", total_steps=200, hidden=(8, 8), batch_size=8, buffer_size=400, warmup=150,
+                    episode_length=20, epoch_steps=100, eval_episodes=2)
+    run_dir = str(tmp_path / "nan-state")
+    message = (r"agent sac-seed0's state \(network weights, replay buffer or environments\) holds a non-finite "
+               r"value in epoch 1 \(metrics.csv epoch 0\); stopping: no checkpoint was saved")
+    with pytest.raises(Diverged, match=message):
+        train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=run_dir, checkpoint_every=1,
+              env=NanObservationPendulum(), log=lambda line: None)
+    assert checkpoint.latest(checkpoint.manager(run_dir)) is None
+    metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))  # the epoch's figures, all finite, are kept
+    assert len(metrics) == 1 and np.isfinite(metrics[["eval_return", "train_return"]]).all(axis=None)
