@@ -15,7 +15,7 @@ import os
 import jax
 import orbax.checkpoint as ocp
 
-CHECKPOINTS = "checkpoints"
+from jtroac.rundir import CHECKPOINTS
 
 
 def directory(run_dir: str) -> str:

@@ -16,7 +16,7 @@ from typing import Optional
 
 from jtroac.config import ALGOS, Config, HParams, preset
 from jtroac.envs import ENVS, default_episode_length, physics_error
-from jtroac.rundir import hparams_dict
+from jtroac.rundir import CHECKPOINTS, hparams_dict
 
 
 class UsageError(ValueError):
@@ -199,6 +199,13 @@ def agents(args: Args) -> list[Agent]:
     return list(result.values())
 
 
+def largest_k(args: Args) -> int:
+    """The j histogram's size (Config.k_max): the largest --K of TROAC, the one algorithm that
+    searches. Without TROAC, the default, so that --K, which SAC and OAC ignore, changes nothing."""
+    troac = "troac" in [a.strip() for a in args.algo.split(",")]
+    return max(grids(args)["K"]) if troac else Config.k_max
+
+
 def config(args: Args) -> Config:
     """The static configuration, validated."""
     _check(args.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {args.env!r}")
@@ -249,7 +256,7 @@ def config(args: Args) -> Config:
         episode_length=episode_length,
         epoch_steps=epoch_steps,
         eval_episodes=args.eval_episodes,
-        k_max=max(grids(args)["K"]),
+        k_max=largest_k(args),
         physics=args.physics,
         normalize_observations=args.normalize_observations,
     )
@@ -266,11 +273,19 @@ def _given(argv, option: str) -> str | None:
 
 
 def saved_run(run_dir: str) -> dict:
+    """config.json of a run made by `python -m jtroac.train`, which records its options."""
     path = os.path.join(run_dir, "config.json")
     if not os.path.exists(path):
         raise UsageError(f"--resume {run_dir}: not a run directory (no config.json)")
-    with open(path) as f:
-        return json.load(f)
+    try:
+        with open(path) as f:
+            run = json.load(f)
+    except (OSError, ValueError) as error:
+        raise UsageError(f"--resume {run_dir}: config.json cannot be read ({error})") from None
+    if not isinstance(run, dict) or not {"args", "config", "agents"} <= run.keys():
+        raise UsageError(f"--resume {run_dir}: config.json was not written by python -m jtroac.train "
+                         "(it lacks the options the run was started with)")
+    return run
 
 
 def parse(argv=None) -> Args:
@@ -301,15 +316,32 @@ def parse(argv=None) -> Args:
 RESUMABLE_CHANGES = {"total_steps"}
 
 
+def config_option(field: str) -> str:
+    """The option that sets a Config field, for messages."""
+    return {"total_steps": "--steps", "k_max": "--K (its largest for TROAC)"}.get(field, _option(field))
+
+
+def hparam_option(field: str) -> str:
+    """The option that sets an HParams field, for messages."""
+    if field.startswith("lr_"):
+        return "--lr"
+    return {"max_backtracks": "--K"}.get(field, _option(field))
+
+
 def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
-    """Stops with the differing fields when the run in run_dir was not made with this config."""
+    """Stops with the differing options when the run in run_dir was not made with this config,
+    or has no checkpoint to continue from."""
     saved = saved_run(run_dir)
+    checkpoints = os.path.join(run_dir, CHECKPOINTS)
+    if not (os.path.isdir(checkpoints) and os.listdir(checkpoints)):
+        raise UsageError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
+                         "or stopped before its first), so it cannot continue")
     differences = []
     for key, value in dataclasses.asdict(config).items():
         old = saved["config"].get(key)
         old = tuple(old) if isinstance(old, list) else old
         if key not in RESUMABLE_CHANGES and old != value:
-            differences.append(f"{key} {old} -> {value}")
+            differences.append(f"{config_option(key)} {old} -> {value}")
     old_agents = {a["name"]: a["hparams"] for a in saved["agents"]}
     new_agents = {a.name: hparams_dict(a.hparams) for a in agents}
     if list(old_agents) != list(new_agents):
@@ -320,17 +352,20 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
             old = old_agents[agent.name]
             for key, value in new_agents[agent.name].items():
                 if key not in ignored and not math.isclose(old[key], value, rel_tol=1e-6):
-                    differences.append(f"{agent.name}.{key} {old[key]} -> {value}")
+                    differences.append(f"{agent.name} {hparam_option(key)} {old[key]:g} -> {value:g}")
     if differences:
         raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
 
 
 def check_fresh(out: str):
-    """A new run must not land on another run's checkpoints (they would be mixed with its own)."""
-    path = os.path.join(out, "checkpoints")
+    """A new run must not land on another run: its checkpoints would be mixed with the new run's,
+    and its metrics.csv overwritten."""
+    path = os.path.join(out, CHECKPOINTS)
     if os.path.isdir(path) and os.listdir(path):
         raise UsageError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
                          "or choose another --out")
+    if os.path.exists(os.path.join(out, "metrics.csv")):
+        raise UsageError(f"--out {out} already holds a run (its metrics.csv): choose another --out, or delete it")
 
 
 def initialize_distributed():

@@ -18,6 +18,8 @@ import numpy as np
 
 from jtroac.metrics import HISTOGRAM_BINS
 
+# The run directory's folder of orbax checkpoints (jtroac.checkpoint).
+CHECKPOINTS = "checkpoints"
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
 PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
 

@@ -309,7 +309,8 @@ def prepare(config: Config, agents, env=None, evaluation: bool = True, compiler_
     process; XLA_FLAGS would set them for every program, Brax's too."""
     from jtroac.sharding import agent_sharding, put
 
-    largest_k = max(int(a.hparams.as_arrays().max_backtracks) for a in agents)
+    # Only agents with the line search use K; SAC's and OAC's j is always 0.
+    largest_k = max((int(a.hparams.max_backtracks) for a in agents if bool(a.hparams.line_search)), default=0)
     if largest_k > config.k_max:
         raise ValueError(f"an agent's K ({largest_k}) exceeds config.k_max ({config.k_max}): the j histogram needs k_max >= K")
     trainer = make_train(config, env)

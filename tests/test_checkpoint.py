@@ -79,7 +79,7 @@ def test_resume_with_a_different_config_names_the_fields_and_stops(small_run, ca
     assert main(["--resume", str(small_run), "--batch-size", "4", "--alpha", "0.3"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
-    assert "the config differs" in err and "batch_size 8 -> 4" in err and "troac-seed0.alpha 0.5 -> 0.3" in err
+    assert "the config differs" in err and "--batch-size 8 -> 4" in err and "troac-seed0 --alpha 0.5 -> 0.3" in err
     assert "sac-seed0" not in err  # SAC ignores alpha: not a difference for it
 
 

@@ -102,14 +102,55 @@ def test_the_progress_line_averages_seeds_per_algorithm_and_grid_point():
                     "oac-delta10 eval 200.0 train 3.0 | 50 env steps/s")
 
 
-def test_epochs_of_warmup_only_are_not_mistaken_for_divergence(tmp_path):
-    # 100-step epochs and 200 warm-up steps: epoch 0 takes no gradient step, so no losses
-    args = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "100", "--warmup", "200", "--hidden", "8", "8",
-            "--batch-size", "8", "--eval-episodes", "2", "--checkpoint-every", "0", "--out", str(tmp_path / "r")]
-    assert main(args) == 0
-    metrics = pd.read_csv(tmp_path / "r" / "metrics.csv")
+# 100-step epochs and 200 warm-up steps: epoch 0 takes no gradient step, so no losses
+WARMUP_EPOCH = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "100", "--warmup", "200", "--hidden", "8",
+                "8", "--batch-size", "8", "--eval-episodes", "2", "--checkpoint-every", "0"]
+
+
+@pytest.fixture(scope="module")
+def run_without_checkpoints(tmp_path_factory):
+    out = tmp_path_factory.mktemp("warmup") / "r"
+    assert main(WARMUP_EPOCH + ["--out", str(out)]) == 0
+    return out
+
+
+def test_epochs_of_warmup_only_are_not_mistaken_for_divergence(run_without_checkpoints):
+    metrics = pd.read_csv(run_without_checkpoints / "metrics.csv")
     assert metrics["gradient_steps"].tolist() == [0, 1, 100, 100]  # learning from t = 199
-    assert not (tmp_path / "r" / "checkpoints").exists()  # --checkpoint-every 0, no time limit: none
+    assert not (run_without_checkpoints / "checkpoints").exists()  # --checkpoint-every 0, no time limit: none
+
+
+def test_a_finished_run_without_checkpoints_is_neither_overwritten_nor_resumed(run_without_checkpoints, capsys):
+    before = (run_without_checkpoints / "metrics.csv").read_text()
+    capsys.readouterr()
+    assert main(WARMUP_EPOCH + ["--out", str(run_without_checkpoints), "--seed", "3"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: --out {run_without_checkpoints} already holds a run (its metrics.csv): choose another --out, "
+        "or delete it")
+    assert main(["--resume", str(run_without_checkpoints), "--steps", "800"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: --resume {run_without_checkpoints}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
+        "or stopped before its first), so it cannot continue")
+    assert (run_without_checkpoints / "metrics.csv").read_text() == before
+    assert not (run_without_checkpoints / "checkpoints").exists()
+
+
+@pytest.mark.parametrize(
+    "content, reason",
+    [("{not json", "config.json cannot be read"),
+     ('{"config": {}, "agents": []}', "config.json was not written by python -m jtroac.train")],
+)
+def test_resume_of_an_unreadable_config_json_is_a_one_line_error(tmp_path, capsys, content, reason):
+    (tmp_path / "config.json").write_text(content)
+    assert main(["--resume", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: --resume {tmp_path}: {reason}")
+
+
+def test_k_max_is_troacs_largest_k_and_ignores_a_k_only_sac_and_oac_are_given():
+    assert cli.config(cli.parse(["--algo", "sac,oac,troac", "--K", "3,7"])).k_max == 7
+    default = cli.config(cli.parse(["--algo", "sac,oac"])).k_max
+    assert cli.config(cli.parse(["--algo", "sac,oac", "--K", "3,7"])).k_max == default
 
 
 def test_a_new_run_refuses_a_directory_that_holds_checkpoints(tmp_path, capsys):
