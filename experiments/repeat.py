@@ -8,7 +8,7 @@ that compiles its own programs, as a user's two runs do. The comparison covers e
 column of metrics.csv (all but the timings) and every array of histograms.npz. It prints whether
 they agree and, if not, the first epoch, agent and column that differ and which columns and
 histograms do; a run that fails where the other does not (a NaN, say) is a difference too.
-DIR/repeat.json keeps the same. `--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to
+DIR/repeat.json keeps the same; a second invocation with the same DIR trains both runs again. `--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to
 both runs' XLA_FLAGS (deterministic GPU scatter-adds and reductions, at some cost in speed).
 Exit 0 whether or not the runs agree (a difference is a finding), 1 when both runs fail, 2 for
 bad options.
@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -104,6 +105,8 @@ def main(argv=None) -> int:
     if args.deterministic_ops:
         env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {DETERMINISTIC_OPS}".strip()
     runs = [os.path.join(args.out, f"run-{i}") for i in (1, 2)]
+    for run in runs:  # this script's own runs from an earlier try (a stage cut short): made again
+        shutil.rmtree(run, ignore_errors=True)
     codes = [subprocess.run([sys.executable, "-m", "jtroac.train", *train_args, "--out", run], env=env).returncode
              for run in runs]
     if all(codes):

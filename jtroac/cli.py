@@ -329,13 +329,8 @@ def hparam_option(field: str) -> str:
 
 
 def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
-    """Stops with the differing options when the run in run_dir was not made with this config,
-    or has no checkpoint to continue from."""
+    """Stops with the differing options when the run in run_dir was not made with this config."""
     saved = saved_run(run_dir)
-    checkpoints = os.path.join(run_dir, CHECKPOINTS)
-    if not (os.path.isdir(checkpoints) and os.listdir(checkpoints)):
-        raise UsageError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
-                         "or stopped before its first), so it cannot continue")
     differences = []
     for key, value in dataclasses.asdict(config).items():
         old = saved["config"].get(key)
@@ -355,6 +350,14 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
                     differences.append(f"{agent.name} {hparam_option(key)} {old[key]:g} -> {value:g}")
     if differences:
         raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
+
+
+def check_has_checkpoint(run_dir: str):
+    """A run to continue needs a checkpoint (train() then checks that one is complete)."""
+    path = os.path.join(run_dir, CHECKPOINTS)
+    if not (os.path.isdir(path) and os.listdir(path)):
+        raise UsageError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
+                         "or stopped before its first), so it cannot continue")
 
 
 def check_fresh(out: str):

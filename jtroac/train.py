@@ -465,6 +465,7 @@ def main(argv=None) -> int:
         )
         if args.resume:
             cli.check_resumable(args.resume, config, agents)
+            cli.check_has_checkpoint(args.resume)
         else:
             cli.check_fresh(out)
         cli.initialize_distributed()

@@ -133,7 +133,7 @@ def test_reproduce_refuses_a_finished_run_of_another_config(tmp_path, capsys):
     shutil.copytree(os.path.join(DOCS, "runs", "reproduce"), tmp_path / "runs")
     assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "64",
                            "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "results.md")]) == 2
-    assert "num_envs 128 -> 64" in capsys.readouterr().err
+    assert "--num-envs 128 -> 64" in capsys.readouterr().err
 
 
 def test_reproduce_stops_on_a_brought_back_run_that_did_not_finish(tmp_path, capsys):

@@ -121,3 +121,10 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
     with pytest.raises(SystemExit):
         repeat.main(["--out", str(tmp_path), "--", *TINY, "--out", str(tmp_path / "elsewhere")])
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY]) == 0
+
+
+def test_a_second_invocation_on_the_same_directory_trains_both_runs_again(repeated, tmp_path):
+    again = copy_of(repeated, tmp_path, "again")  # as a stage cut short and started again finds it
+    (again / "repeat.json").unlink()
+    assert repeat.main(["--out", str(again), "--", *TINY]) == 0
+    assert json.loads((again / "repeat.json").read_text())["same"]
