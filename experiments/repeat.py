@@ -8,8 +8,9 @@ that compiles its own programs, as a user's two runs do. The comparison covers e
 column of metrics.csv (all but the timings) and every array of histograms.npz. It prints whether
 they agree and, if not, the first epoch, agent and column that differ and which columns and
 histograms do; a run that fails where the other does not (a NaN, say) is a difference too.
-DIR/repeat.json keeps the same; a second invocation with the same DIR trains both runs again. `--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to
-both runs' XLA_FLAGS (deterministic GPU scatter-adds and reductions, at some cost in speed).
+DIR/repeat.json keeps the same; another invocation with the same DIR trains both runs again.
+`--deterministic-ops` adds `--xla_gpu_deterministic_ops=true` to both runs' XLA_FLAGS
+(deterministic GPU scatter-adds and reductions, at some cost in speed).
 Exit 0 whether or not the runs agree (a difference is a finding), 1 when both runs fail, 2 for
 bad options.
 """
