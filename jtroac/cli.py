@@ -174,9 +174,14 @@ def grids(args: Args) -> dict[str, list]:
     return values
 
 
+def algo_list(args: Args) -> list[str]:
+    """The algorithms --algo names, in order (validated by agents())."""
+    return [a.strip() for a in args.algo.split(",") if a.strip()]
+
+
 def agents(args: Args) -> list[Agent]:
     """Every algorithm x grid point x seed, deduplicated where a field does not apply."""
-    algos = [a.strip() for a in args.algo.split(",") if a.strip()]
+    algos = algo_list(args)
     _check(bool(algos), f"--algo needs at least one of {', '.join(ALGOS)}, got {args.algo!r}")
     for algo in algos:
         _check(algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)} (comma-separated), got {algo!r}")
@@ -202,8 +207,7 @@ def agents(args: Args) -> list[Agent]:
 def largest_k(args: Args) -> int:
     """The j histogram's size (Config.k_max): the largest --K of TROAC, the one algorithm that
     searches. Without TROAC, the default, so that --K, which SAC and OAC ignore, changes nothing."""
-    troac = "troac" in [a.strip() for a in args.algo.split(",")]
-    return max(grids(args)["K"]) if troac else Config.k_max
+    return max(grids(args)["K"]) if "troac" in algo_list(args) else Config.k_max
 
 
 def config(args: Args) -> Config:
@@ -352,10 +356,15 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
         raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
 
 
+def has_checkpoints(run_dir: str) -> bool:
+    """Whether run_dir's checkpoint folder holds anything (complete or not: train() tells)."""
+    path = os.path.join(run_dir, CHECKPOINTS)
+    return os.path.isdir(path) and bool(os.listdir(path))
+
+
 def check_has_checkpoint(run_dir: str):
     """A run to continue needs a checkpoint (train() then checks that one is complete)."""
-    path = os.path.join(run_dir, CHECKPOINTS)
-    if not (os.path.isdir(path) and os.listdir(path)):
+    if not has_checkpoints(run_dir):
         raise UsageError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
                          "or stopped before its first), so it cannot continue")
 
@@ -363,8 +372,7 @@ def check_has_checkpoint(run_dir: str):
 def check_fresh(out: str):
     """A new run must not land on another run: its checkpoints would be mixed with the new run's,
     and its metrics.csv overwritten."""
-    path = os.path.join(out, CHECKPOINTS)
-    if os.path.isdir(path) and os.listdir(path):
+    if has_checkpoints(out):
         raise UsageError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
                          "or choose another --out")
     if os.path.exists(os.path.join(out, "metrics.csv")):

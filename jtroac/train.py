@@ -447,7 +447,8 @@ def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> st
     eval_return, train_return = np.asarray(summaries["eval_return"]), np.asarray(summaries["train_return"])
     for name in dict.fromkeys(group):
         idx = [i for i, g in enumerate(group) if g == name]
-        parts.append(f"{name} eval {mean_of_finite(eval_return[idx]):.1f} train {mean_of_finite(train_return[idx]):.1f}")
+        ev, tr = mean_of_finite(eval_return[idx]), mean_of_finite(train_return[idx])
+        parts.append(f"{name} eval {ev:.1f} train {tr:.1f}")
     parts.append(f"{timing['env_steps_per_s']:.0f} env steps/s")
     return " | ".join(parts)
 
