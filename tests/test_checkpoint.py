@@ -47,7 +47,7 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     while not first.exists() and victim.poll() is None and time.time() < deadline:
         time.sleep(0.05)
     assert first.exists(), victim.communicate()[0]
-    time.sleep(0.5)  # into epoch 2 of 3 (an epoch takes a few seconds here)
+    time.sleep(0.5)  # into epoch 2 of 3 (an epoch and its checkpoint take about 0.9 s alone here)
     assert victim.poll() is None, "the run ended before it could be killed"
     victim.send_signal(signal.SIGKILL)
     victim.wait()
