@@ -25,6 +25,7 @@ import pandas as pd
 
 from jtroac import checkpoint, cli
 from jtroac.plot import plot_all, read_metrics
+from jtroac.rundir import checkpoint_dir
 from jtroac.train import Diverged, ResumeError, train
 
 
@@ -38,7 +39,7 @@ def run_args(env: str, args) -> list[str]:
 
 def latest_checkpoint(run_dir: str) -> tuple[int, bool] | None:
     """(epoch, whether it holds the replay buffers) of the latest complete checkpoint, if any."""
-    if not os.path.isdir(checkpoint.directory(run_dir)):
+    if not os.path.isdir(checkpoint_dir(run_dir)):
         return None
     mngr = checkpoint.manager(run_dir, read_only=True)
     try:

@@ -10,16 +10,10 @@ it when complete, so a process killed mid-write never replaces the last good che
 
 from __future__ import annotations
 
-import os
-
 import jax
 import orbax.checkpoint as ocp
 
-from jtroac.rundir import CHECKPOINTS
-
-
-def directory(run_dir: str) -> str:
-    return os.path.abspath(os.path.join(run_dir, CHECKPOINTS))
+from jtroac.rundir import checkpoint_dir
 
 
 def manager(run_dir: str, read_only: bool = False) -> ocp.CheckpointManager:
@@ -29,7 +23,7 @@ def manager(run_dir: str, read_only: bool = False) -> ocp.CheckpointManager:
         read_only=read_only,
         create=not read_only,
     )
-    return ocp.CheckpointManager(directory(run_dir), options=options, item_names=("state", "policy", "meta"))
+    return ocp.CheckpointManager(checkpoint_dir(run_dir), options=options, item_names=("state", "policy", "meta"))
 
 
 def _non_empty(tree) -> dict:

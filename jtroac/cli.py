@@ -16,7 +16,7 @@ from typing import Optional
 
 from jtroac.config import ALGOS, Config, HParams, preset
 from jtroac.envs import ENVS, default_episode_length, physics_error
-from jtroac.rundir import CHECKPOINTS, hparams_dict
+from jtroac.rundir import checkpoint_dir, hparams_dict
 
 
 class UsageError(ValueError):
@@ -358,7 +358,7 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
 
 def has_checkpoints(run_dir: str) -> bool:
     """Whether run_dir's checkpoint folder holds anything (complete or not: train() tells)."""
-    path = os.path.join(run_dir, CHECKPOINTS)
+    path = checkpoint_dir(run_dir)
     return os.path.isdir(path) and bool(os.listdir(path))
 
 

@@ -36,7 +36,7 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies; a
     cli.UsageError for an option that does not fit the run."""
     from jtroac import checkpoint, cli
-    from jtroac.rundir import load_config
+    from jtroac.rundir import checkpoint_dir, load_config
     from jtroac.train import make_train, stack_agents
 
     config, agents = load_config(run_dir)
@@ -50,7 +50,7 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     mngr = checkpoint.manager(run_dir, read_only=True)
     step = checkpoint.latest(mngr)
     if step is None:
-        raise FileNotFoundError(f"{run_dir}: no checkpoint in {checkpoint.directory(run_dir)}")
+        raise FileNotFoundError(f"{run_dir}: no checkpoint in {checkpoint_dir(run_dir)}")
     trainer = make_train(config)
     _, hparams = stack_agents(agents)
     states = jax.eval_shape(jax.vmap(trainer.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)

@@ -18,10 +18,13 @@ import numpy as np
 
 from jtroac.metrics import HISTOGRAM_BINS
 
-# The run directory's folder of orbax checkpoints (jtroac.checkpoint).
-CHECKPOINTS = "checkpoints"
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
 PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
+
+
+def checkpoint_dir(run_dir: str) -> str:
+    """The run directory's folder of orbax checkpoints (jtroac.checkpoint), absolute, as orbax needs."""
+    return os.path.abspath(os.path.join(run_dir, "checkpoints"))
 
 
 def write_atomically(path: str, write, binary: bool = False):

@@ -360,7 +360,7 @@ def train(
     """
     started = time.perf_counter()
     from jtroac import checkpoint
-    from jtroac.rundir import RunWriter
+    from jtroac.rundir import RunWriter, checkpoint_dir
     from jtroac.sharding import gather
 
     mngr = checkpoint.manager(run_dir) if run_dir and (checkpoint_every or resume or time_limit_s) else None
@@ -368,7 +368,7 @@ def train(
     if resume:  # checked before the minute of compilation
         start_epoch = checkpoint.latest(mngr)
         if start_epoch is None:
-            raise ResumeError(f"--resume {run_dir}: no complete checkpoint in {checkpoint.directory(run_dir)}")
+            raise ResumeError(f"--resume {run_dir}: no complete checkpoint in {checkpoint_dir(run_dir)}")
         if not checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]:
             raise ResumeError(
                 f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
