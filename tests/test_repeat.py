@@ -123,8 +123,10 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY]) == 0
 
 
-def test_a_second_invocation_on_the_same_directory_trains_both_runs_again(repeated, tmp_path):
+def test_a_second_invocation_on_the_same_directory_trains_both_runs_again(repeated, tmp_path, monkeypatch):
     again = copy_of(repeated, tmp_path, "again")  # as a stage cut short and started again finds it
     (again / "repeat.json").unlink()
+    # The fake trainer's copytree raises if a run's directory from the first try is still there.
+    envs = fake_trainer(monkeypatch, repeated / "run-1", [0, 0])
     assert repeat.main(["--out", str(again), "--", *TINY]) == 0
-    assert json.loads((again / "repeat.json").read_text())["same"]
+    assert len(envs) == 2 and json.loads((again / "repeat.json").read_text())["same"]
