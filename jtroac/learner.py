@@ -88,24 +88,22 @@ def critic_target(nets: Networks, learner: Learner, batch: Batch, key, hp: HPara
 
 
 def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> tuple[Learner, Losses]:
-    """One gradient step of critics, actor and temperature on one batch, then the Polyak step."""
+    """One gradient step of temperature, critics and actor on one batch, then the Polyak step.
+
+    As in the official OAC code, the temperature steps first and its new value enters this
+    step's actor loss and critic target; the critic and actor losses use the critics and the
+    actor from before this step."""
     k_target, k_actor = jax.random.split(key)
-    temperature = jnp.exp(learner.log_temperature)
-    target = jax.lax.stop_gradient(critic_target(nets, learner, batch, k_target, hp, temperature))
 
-    def critic_loss(params):
-        q = nets.critic.apply(params, batch.obs, batch.action)  # [B, 2]
-        # one MSE per critic, summed (rlkit's qf1_loss + qf2_loss)
-        return jnp.sum(jnp.mean((q - target[:, None]) ** 2, axis=0))
-
-    def actor_loss(params):
+    def actor_terms(params):
         mu, std = nets.actor.apply(params, batch.obs)
         action, log_prob = tanh_gaussian_sample(k_actor, mu, std)
         q = nets.critic.apply(learner.critic_params, batch.obs, action)
-        return jnp.mean(temperature * log_prob - confidence_bound(q, hp.beta_lb)), log_prob
+        return log_prob, confidence_bound(q, hp.beta_lb)
 
-    (loss_actor, log_prob), actor_grads = jax.value_and_grad(actor_loss, has_aux=True)(learner.actor_params)
-    loss_critic, critic_grads = jax.value_and_grad(critic_loss)(learner.critic_params)
+    # One forward pass of the actor serves the temperature loss and, through its pullback once
+    # the new temperature is known, the actor's gradient.
+    (log_prob, q_actor), actor_pullback = jax.vjp(actor_terms, learner.actor_params)
 
     target_entropy = -float(nets.actor.action_size)
     entropy_gap = jax.lax.stop_gradient(log_prob + target_entropy)
@@ -119,11 +117,27 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
         updates, opt_state = adam.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state
 
-    actor_params, actor_opt = step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
-    critic_params, critic_opt = step(_adam(hp.lr_critic), critic_grads, learner.critic_opt, learner.critic_params)
     log_temperature, temperature_opt = step(
         _adam(hp.lr_temperature), temperature_grad, learner.temperature_opt, learner.log_temperature
     )
+    temperature = jax.lax.stop_gradient(jnp.exp(log_temperature))
+
+    # actor loss: mean(temperature log pi(a|s) - Q_LB(s, a)), a ~ pi(s), with the current critics
+    loss_actor = jnp.mean(temperature * log_prob - q_actor)
+    (actor_grads,) = actor_pullback((jnp.full_like(log_prob, temperature / log_prob.size),
+                                     jnp.full_like(q_actor, -1.0 / q_actor.size)))
+
+    target = jax.lax.stop_gradient(critic_target(nets, learner, batch, k_target, hp, temperature))
+
+    def critic_loss(params):
+        q = nets.critic.apply(params, batch.obs, batch.action)  # [B, 2]
+        # one MSE per critic, summed (rlkit's qf1_loss + qf2_loss)
+        return jnp.sum(jnp.mean((q - target[:, None]) ** 2, axis=0))
+
+    loss_critic, critic_grads = jax.value_and_grad(critic_loss)(learner.critic_params)
+
+    actor_params, actor_opt = step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
+    critic_params, critic_opt = step(_adam(hp.lr_critic), critic_grads, learner.critic_opt, learner.critic_params)
     target_critic_params = optax.incremental_update(critic_params, learner.target_critic_params, hp.tau)
     learner = Learner(
         actor_params=actor_params,

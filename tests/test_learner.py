@@ -255,10 +255,66 @@ def test_update_moves_target_critics_by_exactly_tau(updated):
     assert max(jax.tree_util.tree_leaves(moved)) > 0
 
 
-def test_update_reports_the_temperature_it_used(updated):
-    _, old, _, losses = updated
-    np.testing.assert_allclose(float(losses.temperature), float(jnp.exp(old.log_temperature)), rtol=1e-6)
-    assert float(losses.temperature) == 1.0  # initial temperature 1 (log 0), as the official code
+def test_update_reports_the_temperature_it_used_the_one_after_its_own_step(updated):
+    _, old, new, losses = updated
+    assert float(old.log_temperature) == 0.0  # initial temperature 1 (log 0), as the official code
+    # The official code steps the temperature first and uses its new value in the same step.
+    np.testing.assert_allclose(float(losses.temperature), float(jnp.exp(new.log_temperature)), rtol=1e-6)
+    assert float(losses.temperature) != 1.0
+
+
+def adam_first_step(params, grads, lr):
+    """Adam's first step from zero moments: params - lr g / (|g| + 1e-8), leaf by leaf."""
+    return jax.tree_util.tree_map(lambda p, g: np.asarray(p, np.float64) - lr * g / (np.abs(g) + 1e-8), params, grads)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _actor_loss_by_hand(nets, actor_params, critic_params, obs, key, temperature, beta_lb):
+    """mean(temperature log pi(a|s) - Q_LB(s, a)), a ~ pi(s) with the key the update gives the actor."""
+    log_prob, q = _next_parts(nets, actor_params, critic_params, obs, key)
+    return jnp.mean(temperature * log_prob - networks.confidence_bound(q, beta_lb)), log_prob
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _critic_loss_by_hand(nets, critic_params, obs, action, target):
+    q = nets.critic.apply(critic_params, obs, action)
+    return jnp.mean((q[:, 0] - target) ** 2) + jnp.mean((q[:, 1] - target) ** 2)
+
+
+def test_one_update_by_hand_temperature_first_then_actor_and_critics(nets, state):
+    # The state's target critics differ from its critics, beta_LB is neither -1 nor beta_UB and
+    # the temperature is not 1: a loss on the wrong critics, bound or temperature shows.
+    hp = HParams(beta_lb=0.5, gamma=0.9).as_arrays()
+    lr = float(hp.lr_actor)
+    assert lr == float(hp.lr_critic) == float(hp.lr_temperature)
+    learner = state.replace(log_temperature=jnp.float32(-0.5))
+    batch, key = make_batch(jax.random.PRNGKey(22)), jax.random.PRNGKey(23)
+    new, losses = update(nets, learner, batch, key, hp)
+    k_target, k_actor = jax.random.split(key)
+
+    # the temperature: -mean(log_temperature (log pi + target entropy -|A|)), one Adam step
+    log_prob, _ = _next_parts(nets, learner.actor_params, learner.critic_params, batch.obs, k_actor)
+    gap = np.asarray(log_prob, np.float64) - ACT
+    np.testing.assert_allclose(float(losses.temperature_loss), 0.5 * gap.mean(), rtol=1e-5)
+    np.testing.assert_allclose(float(new.log_temperature), adam_first_step(-0.5, -gap.mean(), lr), rtol=1e-6)
+    temperature = float(np.exp(float(new.log_temperature)))
+    np.testing.assert_allclose(float(losses.temperature), temperature, rtol=1e-6)
+    np.testing.assert_allclose(float(losses.entropy), -np.asarray(log_prob, np.float64).mean(), rtol=1e-5)
+
+    # the actor: its loss with the new temperature and the current critics, and one Adam step on its gradient
+    (actor_loss, _), actor_grads = jax.value_and_grad(_actor_loss_by_hand, argnums=1, has_aux=True)(
+        nets, learner.actor_params, learner.critic_params, batch.obs, k_actor, temperature, 0.5)
+    np.testing.assert_allclose(float(losses.actor), float(actor_loss), rtol=1e-5)
+    chex.assert_trees_all_close(new.actor_params, adam_first_step(learner.actor_params, actor_grads, lr),
+                                rtol=1e-5, atol=lr * 1e-3)
+
+    # the critics: both MSEs to the target (target critics, new temperature), one Adam step each
+    target, _ = hand_target(nets, learner, batch, k_target, 0.5, 0.9, 1.0, temperature)
+    critic_loss, critic_grads = jax.value_and_grad(_critic_loss_by_hand, argnums=1)(
+        nets, learner.critic_params, batch.obs, batch.action, jnp.asarray(target, jnp.float32))
+    np.testing.assert_allclose(float(losses.critic), float(critic_loss), rtol=1e-5)
+    chex.assert_trees_all_close(new.critic_params, adam_first_step(learner.critic_params, critic_grads, lr),
+                                rtol=1e-5, atol=lr * 1e-3)
 
 
 def test_temperature_rises_when_entropy_is_below_target(nets):
