@@ -1,5 +1,7 @@
 """The training program: vmap over agents, one compilation, learning on pendulum."""
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -80,6 +82,20 @@ def test_warmup_takes_no_gradient_steps_and_counts_no_exploration(trainer):
     assert int(summary["gradient_steps"][0]) == TINY.epoch_steps - TINY.warmup + 1
     assert int(summary["exploration_steps"][0]) == TINY.epoch_steps - TINY.warmup
     assert int(np.asarray(summary["action_histogram"])[0].sum()) == (TINY.epoch_steps - TINY.warmup)
+
+
+def test_the_discontinuity_cost_counts_consecutive_exploration_steps_within_an_episode():
+    # Warm-up ends mid-episode, so that a pair across its end (a warm-up action, then an
+    # exploration action) would be counted if the rule let it.
+    trainer = make_train(dataclasses.replace(TINY, warmup=110))
+    keys, hparams = stack_agents(agents_of(("troac", 0)))
+    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    states = jax.jit(trainer.train_steps)(states, hparams, jnp.int32(0))
+    # Vector steps t = 0..199, exploring from t = 110, episodes of 50 steps ending at t = 49, 99,
+    # 149 and 199 (pendulum never terminates). Eq. 5 pairs a step with the one before it when
+    # both explore within one episode: t = 111..199 but t = 150, the first of an episode.
+    assert int(states.acc.exploration_steps[0]) == 90
+    assert int(states.acc.discontinuity_count[0]) == 88
 
 
 class Still(Env):
