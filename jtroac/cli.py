@@ -151,6 +151,10 @@ def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
     )
 
 
+# The largest --K: the j histogram of every agent has K + 2 bins (j = 0..K and the fallback).
+MAX_K = 1000
+
+
 def grids(args: Args) -> dict[str, list]:
     """Each grid option's values, validated."""
     values = {name: _parse_list(name, getattr(args, name), int if name == "K" else float) for name in GRID_OPTIONS}
@@ -158,6 +162,7 @@ def grids(args: Args) -> dict[str, list]:
         _check(0.0 < a < 1.0, f"--alpha must be in (0, 1) (the backtracking coefficient), got {a:g}")
     for k in values["K"]:
         _check(k >= 0, f"--K must be an integer >= 0 (the number of backtracking steps), got {k}")
+        _check(k <= MAX_K, f"--K must be at most {MAX_K} (the j histogram keeps K + 2 counts per agent), got {k}")
     for d in values["delta"]:
         _check(0.0 <= d < math.inf, f"--delta must be a finite number >= 0 (0 is SAC's exploration), got {d:g}")
     for g in values["gamma"]:
@@ -171,6 +176,12 @@ def grids(args: Args) -> dict[str, list]:
             _check(math.isfinite(b), f"{_option(name)} must be a finite number, got {b:g}")
     for r in values["reward_scale"]:
         _check(0.0 < r < math.inf, f"--reward-scale must be a finite number > 0, got {r:g}")
+    for name, vals in values.items():  # agent names print grid values with :g (6 significant digits)
+        labels = [f"{v:g}" for v in vals]
+        for i, label in enumerate(labels):
+            _check(label not in labels[:i], f"{_option(name)} lists values that name one agent "
+                   f"({vals[labels.index(label)]!r} and {vals[i]!r} both print as {label}): give each value once, "
+                   "differing within 6 significant digits")
     return values
 
 
@@ -187,6 +198,8 @@ def agents(args: Args) -> list[Agent]:
         _check(algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)} (comma-separated), got {algo!r}")
     _check(len(set(algos)) == len(algos), f"--algo lists an algorithm twice: {args.algo!r}")
     _check(args.seeds >= 1, f"--seeds must be >= 1, got {args.seeds}")
+    _check(0 <= args.seed and args.seed + args.seeds <= 2**32,
+           f"--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got {args.seed}")
     values = grids(args)
     varied = [name for name, vals in values.items() if len(vals) > 1]
     result: dict[str, Agent] = {}
@@ -225,6 +238,8 @@ def config(args: Args) -> Config:
     _check(args.warmup >= 0, f"--warmup must be >= 0, got {args.warmup}")
     _check(args.steps >= args.warmup, f"--steps must be at least --warmup ({args.warmup}), got {args.steps}")
     _check(args.steps > 0, f"--steps must be > 0, got {args.steps}")
+    _check(args.steps < 2**31, f"--steps must be below 2**31 (steps are counted in int32), got {args.steps}")
+    _check(args.out is None or args.out.strip() != "", f"--out must name a directory, got {args.out!r}")
     epoch_steps = min(args.epoch_steps, args.steps)
     _check(epoch_steps > 0, f"--epoch-steps must be > 0, got {args.epoch_steps}")
     _check(
@@ -341,6 +356,9 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
         old = tuple(old) if isinstance(old, list) else old
         if key not in RESUMABLE_CHANGES and old != value:
             differences.append(f"{config_option(key)} {old} -> {value}")
+    old_steps = saved["config"]["total_steps"]
+    if config.total_steps < old_steps:
+        differences.append(f"--steps {old_steps} -> {config.total_steps} (a resumed run may be lengthened, not cut)")
     old_agents = {a["name"]: a["hparams"] for a in saved["agents"]}
     new_agents = {a.name: hparams_dict(a.hparams) for a in agents}
     if list(old_agents) != list(new_agents):
@@ -371,7 +389,12 @@ def check_has_checkpoint(run_dir: str):
 
 def check_fresh(out: str):
     """A new run must not land on another run: its checkpoints would be mixed with the new run's,
-    and its metrics.csv overwritten."""
+    and its metrics.csv overwritten. Nor on a file, or below one."""
+    existing = os.path.abspath(out)
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise UsageError(f"--out {out}: {existing} is a file, not a directory")
     if has_checkpoints(out):
         raise UsageError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
                          "or choose another --out")

@@ -91,6 +91,13 @@ def test_resume_writes_into_its_own_directory_and_refuses_another_out(small_run,
     assert not (tmp_path / "elsewhere").exists()
 
 
+def test_resume_may_not_cut_the_step_budget(small_run, capsys):
+    assert main(["--resume", str(small_run), "--steps", "200"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "the config differs" in err
+    assert "-> 200 (a resumed run may be lengthened, not cut)" in err
+
+
 def test_resume_may_extend_the_step_budget(small_run, capsys):
     assert main(["--resume", str(small_run), "--out", str(small_run), "--steps", "600"]) == 0  # its own --out: fine
     metrics = pd.read_csv(small_run / "metrics.csv")

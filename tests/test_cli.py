@@ -72,6 +72,14 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
         (["--physics", "slow"], "--physics must be one of brax, fast"),
         (["--delta", "abc"], "--delta takes float values separated by commas"),
         (["--time-limit", "60", "--no-checkpoint-buffer"], "--time-limit stops a run to be continued with --resume"),
+        (["--gamma", "0.9999999,0.99999999"], "--gamma lists values that name one agent (0.9999999 and 0.99999999 "
+                                              "both print as 1)"),
+        (["--algo", "sac,oac", "--delta", "5,5"], "--delta lists values that name one agent (5.0 and 5.0"),
+        (["--seed", "-1"], "--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got -1"),
+        (["--seed", "4294967295", "--seeds", "2"], "--seed must be in [0, 2**32 - --seeds]"),
+        (["--K", "1001"], "--K must be at most 1000"),
+        (["--steps", "4294967600", "--epoch-steps", "4294967600"], "--steps must be below 2**31"),
+        (["--out", ""], "--out must name a directory, got ''"),
     ],
 )
 def test_bad_options_give_one_line_errors(options, fragment, capsys, tmp_path):
@@ -161,6 +169,14 @@ def test_a_new_run_refuses_a_directory_that_holds_checkpoints(tmp_path, capsys):
     assert main(args + ["--seed", "7"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "already holds a run with checkpoints" in err and "--resume" in err
+
+
+def test_an_out_that_is_a_file_or_below_one_is_a_one_line_error(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    for out in (tmp_path / "file", tmp_path / "file" / "run"):
+        assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == f"error: --out {out}: {tmp_path / 'file'} is a file, not a directory"
 
 
 def test_an_empty_algorithm_list_is_a_one_line_error(capsys):
