@@ -163,7 +163,9 @@ def write_results(args, envs: list[str]) -> str:
     docs = os.path.dirname(os.path.abspath(args.results))
     os.makedirs(os.path.join(docs, "figures"), exist_ok=True)
     for path in paths:
-        shutil.copy(path, os.path.join(docs, "figures", os.path.basename(path)))
+        copy = os.path.join(docs, "figures", os.path.basename(path))
+        if not os.path.exists(copy) or not os.path.samefile(path, copy):  # --results beside --out: already there
+            shutil.copy(path, copy)
     sections = [
         "# Results",
         "",
@@ -179,6 +181,27 @@ def write_results(args, envs: list[str]) -> str:
     return args.results
 
 
+# The trainer's options this script sets for every environment's run.
+OWN_TRAINER_OPTIONS = ("--algo", "--env", "--out", "--resume")
+
+
+def check_options(args, envs: list[str]):
+    """This script's own options, and the trainer options it passes on, validated."""
+    if not envs:
+        raise cli.UsageError(f"--envs needs at least one environment, got {args.envs!r}")
+    for i, env in enumerate(envs):
+        if env in envs[:i]:
+            raise cli.UsageError(f"--envs lists {env} twice: {args.envs!r}")
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise cli.UsageError(f"--time-limit must be > 0 seconds, got {args.time_limit}")
+    if os.path.isdir(args.results):
+        raise cli.UsageError(f"--results {args.results} is a directory: give the markdown file to write")
+    for option in args.extra:
+        if option.split("=", 1)[0] in OWN_TRAINER_OPTIONS:
+            raise cli.UsageError(f"{option.split('=', 1)[0]} is this script's to set for each environment's run "
+                                 f"({', '.join(OWN_TRAINER_OPTIONS)}); use --envs and --out")
+
+
 def check(args, envs: list[str]) -> int:
     """The options of every environment's run, validated as the trainer would (before a GPU lease)."""
     for env in envs:
@@ -192,8 +215,10 @@ def check(args, envs: list[str]) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_args(argv=None):
+    """This script's options; the rest (args.extra) go to every environment's trainer."""
+    # No abbreviations: --seed and --env must reach the trainer (or be refused), not be read as --seeds, --envs.
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     parser.add_argument("--envs", default="hopper,halfcheetah,ant")
     parser.add_argument("--steps", type=int, default=300_000)
     parser.add_argument("--epoch-steps", type=int, default=30_000)
@@ -205,7 +230,17 @@ def main(argv=None) -> int:
     parser.add_argument("--time-limit", type=float, default=None, help="seconds per invocation, then stop cleanly")
     parser.add_argument("--check", action="store_true", help="validate every environment's options, train nothing")
     args, args.extra = parser.parse_known_args(argv)
-    envs = [e for e in args.envs.split(",") if e]
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    try:
+        check_options(args, envs)
+    except cli.UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     if args.check:
         return check(args, envs)
     start = datetime.datetime.now()

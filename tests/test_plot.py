@@ -108,6 +108,17 @@ def test_reproduce_rewrites_the_committed_results_from_their_run_data(tmp_path, 
         assert row in written
 
 
+def test_reproduce_writes_its_results_beside_its_runs(tmp_path, monkeypatch):
+    # --results inside --out: the figures it copies beside the table are already there
+    shutil.copytree(os.path.join(DOCS, "runs", "reproduce", "hopper"), tmp_path / "runs" / "hopper")
+    monkeypatch.setattr(reproduce, "train", lambda *a, **k: pytest.fail("a finished run was trained again"))
+    assert reproduce.main(["--envs", "hopper", "--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128",
+                           "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "runs" / "results.md"),
+                           "--no-checkpoint-buffer"]) == 0
+    assert "| troac | 2876.2 +- 788.0 |" in (tmp_path / "runs" / "results.md").read_text()
+    assert (tmp_path / "runs" / "figures" / "actions-hopper.png").exists()
+
+
 def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, capsys):
     argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path),
             "--time-limit", "60", "--no-checkpoint-buffer"]
@@ -117,6 +128,37 @@ def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, cap
         assert err == ("error: pendulum: --time-limit stops a run to be continued with --resume, which needs the "
                        "replay buffers in the checkpoint: drop --no-checkpoint-buffer")
     assert not os.path.exists(tmp_path / "pendulum")
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [(["--envs", ","], "--envs needs at least one environment, got ','"),
+     (["--envs", "hopper,hopper"], "--envs lists hopper twice: 'hopper,hopper'"),
+     (["--time-limit", "nan"], "--time-limit must be > 0 seconds, got nan"),
+     (["--time-limit", "0"], "--time-limit must be > 0 seconds, got 0.0"),
+     (["--env", "pendulum"], "--env is this script's to set for each environment's run (--algo, --env, --out, "
+                             "--resume); use --envs and --out"),
+     (["--algo=sac"], "--algo is this script's to set"),
+     (["--resume", "x"], "--resume is this script's to set")],
+)
+def test_reproduce_refuses_its_bad_options_in_one_line_before_any_run(tmp_path, capsys, options, message):
+    argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path / "runs"), *options]
+    for extra in (["--check"], []):
+        assert reproduce.main(argv + extra) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and err.startswith(f"error: {message}")
+    assert not os.path.exists(tmp_path / "runs")
+
+
+def test_reproduce_passes_seed_to_the_trainer_and_refuses_a_results_directory(tmp_path, capsys):
+    argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--num-envs", "1", "--warmup", "100",
+            "--out", str(tmp_path)]
+    assert reproduce.main(argv + ["--seed", "3", "--check"]) == 0  # not --seeds 3: the trainer's first seed
+    _, parsed, _, agents = reproduce.parse_env("pendulum", reproduce.parse_args(argv + ["--seed", "3"]))
+    assert parsed.seed == 3 and parsed.seeds == 5 and agents[0].name == "sac-seed3"
+    assert reproduce.main(argv + ["--results", str(tmp_path), "--check"]) == 2
+    assert capsys.readouterr().err.strip().endswith(f"--results {tmp_path} is a directory: give the markdown file "
+                                                    "to write")
 
 
 def test_the_table_of_one_seed_shows_no_spread(tmp_path):
