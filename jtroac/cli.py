@@ -387,14 +387,19 @@ def check_has_checkpoint(run_dir: str):
                          "or stopped before its first), so it cannot continue")
 
 
-def check_fresh(out: str):
-    """A new run must not land on another run: its checkpoints would be mixed with the new run's,
-    and its metrics.csv overwritten. Nor on a file, or below one."""
+def check_not_a_file(out: str):
+    """An --out to create or write into must not be a file, or lie below one."""
     existing = os.path.abspath(out)
     while not os.path.exists(existing):
         existing = os.path.dirname(existing)
     if not os.path.isdir(existing):
         raise UsageError(f"--out {out}: {existing} is a file, not a directory")
+
+
+def check_fresh(out: str):
+    """A new run must not land on another run: its checkpoints would be mixed with the new run's,
+    and its metrics.csv overwritten. Nor on a file."""
+    check_not_a_file(out)
     if has_checkpoints(out):
         raise UsageError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
                          "or choose another --out")

@@ -118,9 +118,14 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--K", "-1"]) == 2
     assert "--K" in capsys.readouterr().err
     assert not (tmp_path / "run-1").exists()
-    with pytest.raises(SystemExit):
-        repeat.main(["--out", str(tmp_path), "--", *TINY, "--out", str(tmp_path / "elsewhere")])
+    for own in (["--out", str(tmp_path / "elsewhere")], [f"--out={tmp_path / 'elsewhere'}"], ["--resume=x"]):
+        with pytest.raises(SystemExit):
+            repeat.main(["--out", str(tmp_path), "--", *TINY, *own])
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY]) == 0
+    (tmp_path / "file").write_text("")
+    capsys.readouterr()
+    assert repeat.main(["--out", str(tmp_path / "file"), "--check", "--", *TINY]) == 2
+    assert capsys.readouterr().err.strip() == f"error: --out {tmp_path / 'file'}: {tmp_path / 'file'} is a file, not a directory"
 
 
 def test_a_second_invocation_on_the_same_directory_trains_both_runs_again(repeated, tmp_path, monkeypatch):
