@@ -291,18 +291,19 @@ def _given(argv, option: str) -> str | None:
     return None
 
 
-def saved_run(run_dir: str) -> dict:
-    """config.json of a run made by `python -m jtroac.train`, which records its options."""
+def saved_run(run_dir: str, option: str = "--resume") -> dict:
+    """config.json of a run made by `python -m jtroac.train`, which records its options; errors
+    name the run directory as `option` gave it."""
     path = os.path.join(run_dir, "config.json")
     if not os.path.exists(path):
-        raise UsageError(f"--resume {run_dir}: not a run directory (no config.json)")
+        raise UsageError(f"{option} {run_dir}: not a run directory (no config.json)")
     try:
         with open(path) as f:
             run = json.load(f)
     except (OSError, ValueError) as error:
-        raise UsageError(f"--resume {run_dir}: config.json cannot be read ({error})") from None
+        raise UsageError(f"{option} {run_dir}: config.json cannot be read ({error})") from None
     if not isinstance(run, dict) or not {"args", "config", "agents"} <= run.keys():
-        raise UsageError(f"--resume {run_dir}: config.json was not written by python -m jtroac.train "
+        raise UsageError(f"{option} {run_dir}: config.json was not written by python -m jtroac.train "
                          "(it lacks the options the run was started with)")
     return run
 

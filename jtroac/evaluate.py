@@ -39,6 +39,9 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     from jtroac.rundir import checkpoint_dir, load_config
     from jtroac.train import make_train, stack_agents
 
+    cli.saved_run(run_dir, option="RUN_DIR")  # readable, and written by the trainer
+    if not 0 <= seed < 2**32:
+        raise cli.UsageError(f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
     config, agents = load_config(run_dir)
     if episodes is not None:
         if episodes < 1:

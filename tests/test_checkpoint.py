@@ -124,6 +124,7 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
         (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: only --physics brax "
                                 "applies to it"),
         (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["--seed", str(2**64)], f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {2**64}"),
     ]:
         assert evaluate_main([str(small_run), *options]) == 2
         assert capsys.readouterr().err.strip() == f"error: {message}"
@@ -135,6 +136,17 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
     assert evaluate_main([str(small_run), "--episodes", "2", "--physics", "fast"]) == 0
     assert asked and set(asked) == {"fast"}  # the run trained with brax
     assert "under --physics fast" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content, reason", [("{bad", "config.json cannot be read"),
+                                             ("[1]", "config.json was not written by python -m jtroac.train")])
+def test_evaluate_refuses_an_unreadable_config_json_in_one_line(tmp_path, capsys, content, reason):
+    from jtroac.evaluate import main as evaluate_main
+
+    (tmp_path / "config.json").write_text(content)
+    assert evaluate_main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: RUN_DIR {tmp_path}: {reason}")
 
 
 def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):
