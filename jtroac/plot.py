@@ -27,6 +27,8 @@ import pandas as pd  # noqa: E402
 import tyro  # noqa: E402
 
 COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
+# What a run directory holds once its first epoch is logged, and the figures read.
+RUN_FILES = ("config.json", "metrics.csv", "histograms.npz")
 
 
 @dataclasses.dataclass
@@ -173,7 +175,11 @@ def save(fig, out: str, name: str) -> str:
 
 
 def plot_all(run_dirs: list[str], out: str) -> list[str]:
-    envs = by_env([load_run(d) for d in run_dirs])
+    return plot_runs([load_run(d) for d in run_dirs], out)
+
+
+def plot_runs(runs: list[Run], out: str) -> list[str]:
+    envs = by_env(runs)
     paths = [plot_returns(envs, out)]
     for env, runs in envs.items():
         paths += [plot_actions(env, runs, out), plot_discontinuity(env, runs, out)]
@@ -196,11 +202,21 @@ def main(argv=None) -> int:
     if not args.run_dirs:
         print("error: give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]", file=sys.stderr)
         return 2
+    if not args.out.strip() or (os.path.exists(args.out) and not os.path.isdir(args.out)):
+        print(f"error: --out must name a directory for the figures, got {args.out!r}", file=sys.stderr)
+        return 2
+    runs = []
     for d in args.run_dirs:
-        if not os.path.exists(os.path.join(d, "metrics.csv")):
-            print(f"error: {d} is not a run directory with metrics (no metrics.csv)", file=sys.stderr)
+        missing = [name for name in RUN_FILES if not os.path.exists(os.path.join(d, name))]
+        if missing:
+            print(f"error: {d} is not a run directory with metrics (no {', '.join(missing)})", file=sys.stderr)
             return 2
-    for path in plot_all(list(args.run_dirs), args.out):
+        try:
+            runs.append(load_run(d))
+        except (OSError, ValueError, KeyError) as error:  # a damaged file: JSON, CSV or npz
+            print(f"error: {d}: its run files cannot be read ({type(error).__name__}: {error})", file=sys.stderr)
+            return 2
+    for path in plot_runs(runs, args.out):
         print(path)
     return 0
 

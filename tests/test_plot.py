@@ -62,7 +62,25 @@ def test_plot_without_run_directories_says_what_it_needs(capsys):
 
 def test_plot_rejects_a_directory_without_metrics(tmp_path, capsys):
     assert plot_main([str(tmp_path), "--out", str(tmp_path / "f")]) == 2
-    assert "is not a run directory" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == (f"error: {tmp_path} is not a run directory with metrics "
+                                               "(no config.json, metrics.csv, histograms.npz)")
+
+
+def test_plot_refuses_a_damaged_run_or_a_file_as_out_in_one_line(run_dir, tmp_path, capsys):
+    damaged = shutil.copytree(run_dir, tmp_path / "damaged")
+    (damaged / "histograms.npz").unlink()
+    assert plot_main([str(damaged), "--out", str(tmp_path / "f")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {damaged} is not a run directory with metrics (no histograms.npz)"
+    shutil.copy(run_dir / "histograms.npz", damaged)
+    (damaged / "metrics.csv").write_text("")
+    assert plot_main([str(damaged), "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: {damaged}: its run files cannot be read (EmptyDataError")
+    (tmp_path / "file").write_text("")
+    for out in ("", str(tmp_path / "file")):
+        assert plot_main([str(run_dir), "--out", out]) == 2
+        assert capsys.readouterr().err.strip() == f"error: --out must name a directory for the figures, got {out!r}"
+    assert not (tmp_path / "f").exists()
 
 
 def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
