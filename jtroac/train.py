@@ -13,6 +13,7 @@ are real `lax.cond`s (not selects that would run both branches) under the agent 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import sys
@@ -244,6 +245,19 @@ class ResumeError(RuntimeError):
     """A run directory that cannot be resumed as asked."""
 
 
+@contextlib.contextmanager
+def unreadable_checkpoint_refused(run_dir: str, step: int):
+    """A damaged checkpoint (a file lost or cut short) as a ResumeError that names it, not orbax's traceback."""
+    try:
+        yield
+    except (OSError, ValueError) as error:
+        from jtroac.rundir import checkpoint_dir
+
+        path = os.path.join(checkpoint_dir(run_dir), str(step))
+        raise ResumeError(f"--resume {run_dir}: the checkpoint {path} cannot be read ({type(error).__name__}); "
+                          "delete it to resume from the one before it") from None
+
+
 # Figures that must stay finite; train_return is NaN by design when no episode ended, and the
 # learner's figures are NaN in an epoch with no gradient step (all warm-up).
 MUST_BE_FINITE = ("eval_return",)
@@ -369,7 +383,9 @@ def train(
         start_epoch = checkpoint.latest(mngr)
         if start_epoch is None:
             raise ResumeError(f"--resume {run_dir}: no complete checkpoint in {checkpoint_dir(run_dir)}")
-        if not checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]:
+        with unreadable_checkpoint_refused(run_dir, start_epoch):
+            meta = checkpoint.restore_meta(mngr, start_epoch)
+        if not meta["with_buffer"]:
             raise ResumeError(
                 f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
                 "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
@@ -384,7 +400,8 @@ def train(
     # resume below drops it (two full states with their replay buffers may not fit).
     prepared = prepared._replace(states=None)
     if resume:
-        states = checkpoint.restore_state(mngr, start_epoch, states)
+        with unreadable_checkpoint_refused(run_dir, start_epoch):
+            states = checkpoint.restore_state(mngr, start_epoch, states)
         log(f"resumed from the checkpoint after epoch {start_epoch}")
     writer = RunWriter(run_dir, config, agents, extra, resume_epoch=start_epoch if resume else None) if run_dir else None
     steps_fn, finish_fn, compile_s = prepared.train_steps, prepared.finish_epoch, prepared.compile_seconds

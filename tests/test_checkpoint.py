@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -96,6 +97,21 @@ def test_resume_may_not_cut_the_step_budget(small_run, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "the config differs" in err
     assert "-> 200 (a resumed run may be lengthened, not cut)" in err
+
+
+def test_a_damaged_latest_checkpoint_is_named_in_one_line(small_run, tmp_path, capsys):
+    from jtroac import checkpoint
+
+    run = shutil.copytree(small_run, tmp_path / "run")
+    latest = checkpoint.latest(checkpoint.manager(str(run), read_only=True))
+    damaged = run / "checkpoints" / str(latest)
+    (damaged / "meta" / "metadata").unlink()  # as a copy cut short would leave it
+    assert main(["--resume", str(run), "--steps", "1000"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"error: --resume {run}: the checkpoint {damaged} cannot be read (FileNotFoundError); delete it "
+                   "to resume from the one before it")
+    shutil.rmtree(damaged)
+    assert checkpoint.latest(checkpoint.manager(str(run), read_only=True)) == latest - 1  # the one kept before it
 
 
 def test_resume_may_extend_the_step_budget(small_run, capsys):
