@@ -371,8 +371,9 @@ def check_resumable(run_dir: str, config: Config, agents: list[Agent]):
             for key, value in new_agents[agent.name].items():
                 if key not in ignored and not math.isclose(old[key], value, rel_tol=1e-6):
                     differences.append(f"{agent.name} {hparam_option(key)} {old[key]:g} -> {value:g}")
-    if differences:
-        raise UsageError(f"--resume {run_dir}: the config differs from the run's: {'; '.join(differences)}")
+    if differences:  # once each: --lr sets three fields
+        raise UsageError(f"--resume {run_dir}: the config differs from the run's: "
+                         f"{'; '.join(dict.fromkeys(differences))}")
 
 
 def has_checkpoints(run_dir: str) -> bool:

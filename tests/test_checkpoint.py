@@ -92,6 +92,12 @@ def test_resume_writes_into_its_own_directory_and_refuses_another_out(small_run,
     assert not (tmp_path / "elsewhere").exists()
 
 
+def test_resume_names_a_changed_lr_once(small_run, capsys):
+    assert main(["--resume", str(small_run), "--lr", "0.001"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("troac-seed0 --lr 0.0003 -> 0.001") == 1 and err.count("sac-seed0 --lr") == 1
+
+
 def test_resume_may_not_cut_the_step_budget(small_run, capsys):
     assert main(["--resume", str(small_run), "--steps", "200"]) == 2
     err = capsys.readouterr().err.strip()
