@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     parser.add_argument("train_args", nargs=argparse.REMAINDER, help="-- then the options of jtroac.train")
     args = parser.parse_args(argv)
     train_args = args.train_args[1:] if args.train_args[:1] == ["--"] else args.train_args
-    if any(arg.split("=", 1)[0] in ("--out", "--resume") for arg in train_args):  # --out DIR or --out=DIR
+    if cli.options_among(train_args, ("--out", "--resume")):
         parser.error("the trainer's --out and --resume are this script's to set")
     try:
         parsed = cli.parse(train_args + ["--out", os.path.join(args.out, "run-1")])

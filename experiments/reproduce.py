@@ -196,10 +196,10 @@ def check_options(args, envs: list[str]):
         raise cli.UsageError(f"--time-limit must be > 0 seconds, got {args.time_limit}")
     if os.path.isdir(args.results):
         raise cli.UsageError(f"--results {args.results} is a directory: give the markdown file to write")
-    for option in args.extra:
-        if option.split("=", 1)[0] in OWN_TRAINER_OPTIONS:
-            raise cli.UsageError(f"{option.split('=', 1)[0]} is this script's to set for each environment's run "
-                                 f"({', '.join(OWN_TRAINER_OPTIONS)}); use --envs and --out")
+    own = cli.options_among(args.extra, OWN_TRAINER_OPTIONS)
+    if own:
+        raise cli.UsageError(f"{own[0]} is this script's to set for each environment's run "
+                             f"({', '.join(OWN_TRAINER_OPTIONS)}); use --envs and --out")
 
 
 def check(args, envs: list[str]) -> int:

@@ -291,6 +291,11 @@ def _given(argv, option: str) -> str | None:
     return None
 
 
+def options_among(argv, options) -> list[str]:
+    """Which of `options` argv gives (`--option VALUE` or `--option=VALUE`), in argv's order."""
+    return [name for name in (arg.split("=", 1)[0] for arg in argv) if name in options]
+
+
 def saved_run(run_dir: str, option: str = "--resume") -> dict:
     """config.json of a run made by `python -m jtroac.train`, which records its options; errors
     name the run directory as `option` gave it."""

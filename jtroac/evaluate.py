@@ -36,13 +36,13 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies; a
     cli.UsageError for an option that does not fit the run."""
     from jtroac import checkpoint, cli
-    from jtroac.rundir import checkpoint_dir, load_config
+    from jtroac.rundir import checkpoint_dir, config_of
     from jtroac.train import make_train, stack_agents
 
-    cli.saved_run(run_dir, option="RUN_DIR")  # readable, and written by the trainer
+    saved = cli.saved_run(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
     if not 0 <= seed < 2**32:
         raise cli.UsageError(f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
-    config, agents = load_config(run_dir)
+    config, agents = config_of(saved)
     if episodes is not None:
         if episodes < 1:
             raise cli.UsageError(f"--episodes must be >= 1, got {episodes}")

@@ -39,13 +39,11 @@ def hparams_dict(hparams) -> dict:
     return {k: np.asarray(v).item() for k, v in dataclasses.asdict(hparams).items()}
 
 
-def load_config(run_dir: str):
-    """The run's static Config and its agents, as config.json recorded them."""
+def config_of(saved: dict):
+    """The run's static Config and its agents, from its config.json as read (cli.saved_run)."""
     from jtroac.cli import Agent
     from jtroac.config import Config, HParams
 
-    with open(os.path.join(run_dir, "config.json")) as f:
-        saved = json.load(f)
     fields = dict(saved["config"])
     fields["hidden"] = tuple(fields["hidden"])
     agents = [Agent(a["name"], a["algo"], a["seed"], HParams(**a["hparams"])) for a in saved["agents"]]
