@@ -244,9 +244,10 @@ def main(argv=None) -> int:
     if args.check:
         return check(args, envs)
     start = datetime.datetime.now()
+    limit = cli.time_limit_s(args.time_limit)
     finished = []
     for env in envs:
-        left = None if args.time_limit is None else args.time_limit - (datetime.datetime.now() - start).total_seconds()
+        left = None if limit is None else limit - (datetime.datetime.now() - start).total_seconds()
         if left is not None and left <= 0:
             break
         try:

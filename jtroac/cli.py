@@ -84,7 +84,7 @@ class Args:
     checkpoint_buffer: bool = True
     """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
     time_limit: Optional[float] = None
-    """Stop after the first epoch that ends past this many seconds, with a checkpoint (continue with --resume)."""
+    """Stop after the first epoch that ends past this many seconds, with a checkpoint (continue with --resume); inf: no limit."""
 
 
 # CLI option -> HParams field, for the options that may be grids.
@@ -142,10 +142,15 @@ def check_physics(physics: str, env: str):
     _check(error is None, error)
 
 
+def time_limit_s(time_limit: float | None) -> float | None:
+    """--time-limit as the trainer takes it: inf, like no --time-limit, is no limit at all."""
+    return None if time_limit is None or math.isinf(time_limit) else time_limit
+
+
 def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
     """A run stopped by its time limit is continued from its checkpoint, which needs the buffers."""
     _check(
-        time_limit is None or checkpoint_buffer,
+        time_limit_s(time_limit) is None or checkpoint_buffer,
         "--time-limit stops a run to be continued with --resume, which needs the replay buffers in the "
         "checkpoint: drop --no-checkpoint-buffer",
     )

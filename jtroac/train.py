@@ -502,7 +502,7 @@ def main(argv=None) -> int:
             checkpoint_buffer=args.checkpoint_buffer,
             resume=bool(args.resume),
             extra={"args": dataclasses.asdict(args)},
-            time_limit_s=args.time_limit,
+            time_limit_s=cli.time_limit_s(args.time_limit),
         )
     except ResumeError as error:  # a run directory that cannot continue: refused like a bad option
         print(f"error: {error}", file=sys.stderr)

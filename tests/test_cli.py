@@ -118,14 +118,15 @@ WARMUP_EPOCH = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "100", "
 @pytest.fixture(scope="module")
 def run_without_checkpoints(tmp_path_factory):
     out = tmp_path_factory.mktemp("warmup") / "r"
-    assert main(WARMUP_EPOCH + ["--out", str(out)]) == 0
+    # --time-limit inf is no limit: it needs no checkpoint buffers, and leaves no checkpoint
+    assert main(WARMUP_EPOCH + ["--out", str(out), "--time-limit", "inf", "--no-checkpoint-buffer"]) == 0
     return out
 
 
 def test_epochs_of_warmup_only_are_not_mistaken_for_divergence(run_without_checkpoints):
     metrics = pd.read_csv(run_without_checkpoints / "metrics.csv")
     assert metrics["gradient_steps"].tolist() == [0, 1, 100, 100]  # learning from t = 199
-    assert not (run_without_checkpoints / "checkpoints").exists()  # --checkpoint-every 0, no time limit: none
+    assert not (run_without_checkpoints / "checkpoints").exists()  # --checkpoint-every 0, an infinite limit: none
 
 
 def test_a_finished_run_without_checkpoints_is_neither_overwritten_nor_resumed(run_without_checkpoints, capsys):

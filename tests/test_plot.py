@@ -146,6 +146,9 @@ def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, cap
         assert err == ("error: pendulum: --time-limit stops a run to be continued with --resume, which needs the "
                        "replay buffers in the checkpoint: drop --no-checkpoint-buffer")
     assert not os.path.exists(tmp_path / "pendulum")
+    # inf, like no --time-limit, never stops a run, so nothing needs the buffers
+    argv[argv.index("60")] = "inf"
+    assert reproduce.main(argv + ["--num-envs", "8", "--warmup", "100", "--check"]) == 0
 
 
 @pytest.mark.parametrize(
