@@ -84,7 +84,8 @@ class Args:
     checkpoint_buffer: bool = True
     """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
     time_limit: Optional[float] = None
-    """Stop after the first epoch that ends past this many seconds, with a checkpoint (continue with --resume); inf: no limit."""
+    """Stop after the first epoch that ends past this many seconds, with a checkpoint (continue with --resume);
+    inf: no limit."""
 
 
 # CLI option -> HParams field, for the options that may be grids.
