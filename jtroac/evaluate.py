@@ -37,7 +37,7 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     cli.UsageError for an option that does not fit the run."""
     from jtroac import checkpoint, cli
     from jtroac.rundir import checkpoint_dir, config_of
-    from jtroac.train import make_train, stack_agents
+    from jtroac.train import make_train, stack_agents, unreadable_checkpoint_refused
 
     saved = cli.saved_run(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
     if not 0 <= seed < 2**32:
@@ -57,7 +57,8 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     trainer = make_train(config)
     _, hparams = stack_agents(agents)
     states = jax.eval_shape(jax.vmap(trainer.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
-    policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
+    with unreadable_checkpoint_refused(run_dir, step, option="RUN_DIR", then="evaluate"):
+        policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
     returns = np.asarray(jax.jit(jax.vmap(trainer.evaluate))(policy["actor"], policy["obs_stats"], keys))
     return {a.name: returns[i] for i, a in enumerate(agents)}, step
@@ -69,10 +70,11 @@ def main(argv=None) -> int:
         print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
         return 2
     from jtroac.cli import UsageError
+    from jtroac.train import ResumeError
 
     try:
         returns, step = evaluate(args.run_dir, args.episodes, args.seed, args.physics)
-    except (UsageError, FileNotFoundError) as error:
+    except (UsageError, FileNotFoundError, ResumeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     physics = f" under --physics {args.physics}" if args.physics else ""

@@ -246,16 +246,18 @@ class ResumeError(RuntimeError):
 
 
 @contextlib.contextmanager
-def unreadable_checkpoint_refused(run_dir: str, step: int):
-    """A damaged checkpoint (a file lost or cut short) as a ResumeError that names it, not orbax's traceback."""
+def unreadable_checkpoint_refused(run_dir: str, step: int, option: str = "--resume", then: str = "resume from"):
+    """A damaged checkpoint (a file lost or cut short) as a ResumeError that names it, not orbax's
+    traceback; the run directory is named as `option` gave it, and deleting the checkpoint lets
+    the user `then` the one before it."""
     try:
         yield
     except (OSError, ValueError) as error:
         from jtroac.rundir import checkpoint_dir
 
         path = os.path.join(checkpoint_dir(run_dir), str(step))
-        raise ResumeError(f"--resume {run_dir}: the checkpoint {path} cannot be read ({type(error).__name__}); "
-                          "delete it to resume from the one before it") from None
+        raise ResumeError(f"{option} {run_dir}: the checkpoint {path} cannot be read ({type(error).__name__}); "
+                          f"delete it to {then} the one before it") from None
 
 
 # Figures that must stay finite; train_return is NaN by design when no episode ended, and the

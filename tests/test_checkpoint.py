@@ -136,6 +136,21 @@ def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
     assert "sac-seed0: return" in out and "troac-seed0: return" in out and "over 3 episodes" in out
 
 
+def test_evaluate_names_a_damaged_latest_checkpoint_in_one_line(small_run, tmp_path, capsys):
+    from jtroac import checkpoint
+    from jtroac.evaluate import main as evaluate_main
+
+    run = shutil.copytree(small_run, tmp_path / "run")
+    damaged = run / "checkpoints" / str(checkpoint.latest(checkpoint.manager(str(run), read_only=True)))
+    (damaged / "policy" / "_METADATA").unlink()  # the policy's tree structure: orbax cannot restore without it
+    assert evaluate_main([str(run), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"error: RUN_DIR {run}: the checkpoint {damaged} cannot be read (ValueError); delete it "
+                   "to evaluate the one before it")
+    shutil.rmtree(damaged)
+    assert evaluate_main([str(run), "--episodes", "1"]) == 0
+
+
 def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(small_run, capsys, monkeypatch):
     import jtroac.envs
     import jtroac.train
