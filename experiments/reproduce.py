@@ -69,7 +69,11 @@ def epochs_done(run_dir: str) -> int:
 def parse_env(env: str, args):
     """One environment's trainer options, validated: (run dir, parsed options, config, agents)."""
     run_dir = os.path.join(args.out, env)
-    parsed = cli.parse(run_args(env, args) + ["--out", run_dir])
+    argv = run_args(env, args) + ["--out", run_dir]
+    if epochs_done(run_dir) and not cli.options_among(args.extra, {"--buffer-size"}):
+        # The buffer's default follows --steps: a run lengthened keeps its own, as `jtroac.train --resume` does.
+        argv += ["--buffer-size", str(cli.saved_run(run_dir)["config"]["buffer_size"])]
+    parsed = cli.parse(argv)
     cli.check_time_limit(args.time_limit, parsed.checkpoint_buffer)  # the time limit is this script's, not the run's
     if parsed.checkpoint_every < 1:  # an invocation continues where the last one's checkpoint left off
         raise cli.UsageError(f"--checkpoint-every must be >= 1 here (runs continue from checkpoints), "

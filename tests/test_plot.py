@@ -1,5 +1,6 @@
 """Figures from run directories, and the reproduction script's resumable flow and table."""
 
+import json
 import os
 import shutil
 
@@ -96,6 +97,12 @@ def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
     assert "the paper's 1,500,000 env steps per agent would take" in results
     assert os.path.exists(tmp_path / "docs" / "figures" / "actions-pendulum.png")
     assert reproduce.main(common) == 0  # a finished environment is skipped, the table rewritten
+    # a longer --steps continues it and keeps its replay capacity (whose default follows --steps)
+    longer = [("800" if arg == "600" else arg) for arg in common]
+    assert reproduce.main(longer) == 0
+    assert reproduce.epochs_done(str(tmp_path / "runs" / "pendulum")) == 4
+    saved = json.loads((tmp_path / "runs" / "pendulum" / "config.json").read_text())
+    assert saved["config"]["buffer_size"] == 600 and saved["config"]["total_steps"] == 800
 
 
 def test_paper_length_extrapolates_the_steady_epochs_and_adds_one_compile():
