@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import inspect
+import io
+import logging
 import os
 import sys
 import time
@@ -245,19 +248,51 @@ class ResumeError(RuntimeError):
     """A run directory that cannot be resumed as asked."""
 
 
+def silence_abandoned_reads(path: str):
+    """After a damaged checkpoint's first failed read, orbax stops awaiting the others, and Python
+    and asyncio print a traceback for each as they collect it ("Exception ignored in", "... exception
+    was never retrieved"), after the one-line refusal. Those of orbax's coroutines and tasks, or of
+    reads of `path`, are silenced for good; every other one still prints."""
+    shown = sys.unraisablehook
+
+    def hook(unraisable):
+        if not inspect.iscoroutine(unraisable.object):
+            shown(unraisable)
+
+    sys.unraisablehook = hook
+
+    def abandoned(record) -> bool:
+        message = record.getMessage()
+        return "exception was never retrieved" in message and ("orbax" in message or path in message)
+
+    logging.getLogger("asyncio").addFilter(lambda record: not abandoned(record))
+
+
 @contextlib.contextmanager
 def unreadable_checkpoint_refused(run_dir: str, step: int, option: str = "--resume", then: str = "resume from"):
     """A damaged checkpoint (a file lost or cut short) as a ResumeError that names it, not orbax's
     traceback; the run directory is named as `option` gave it, and deleting the checkpoint lets
-    the user `then` the one before it."""
+    the user `then` the one before it. What the restore writes to stderr is held back and shown
+    only if it succeeds: once a read fails, tensorstore's threads finish the others into a closed
+    event loop and print a traceback for each ("Event loop is closed"), before and after the
+    failure reaches here."""
+    held, shown = io.StringIO(), sys.stderr
+    sys.stderr = held
     try:
         yield
-    except (OSError, ValueError) as error:
+    except Exception as error:  # tensorstore raises a bare Exception for a data file cut short
         from jtroac.rundir import checkpoint_dir
 
         path = os.path.join(checkpoint_dir(run_dir), str(step))
+        silence_abandoned_reads(path)
+        time.sleep(1.0)  # the abandoned reads, of local files, end within moments
+        sys.stderr = shown
         raise ResumeError(f"{option} {run_dir}: the checkpoint {path} cannot be read ({type(error).__name__}); "
                           f"delete it to {then} the one before it") from None
+    finally:
+        if sys.stderr is held:
+            sys.stderr = shown
+            shown.write(held.getvalue())
 
 
 # Figures that must stay finite; train_return is NaN by design when no episode ended, and the

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -111,11 +112,19 @@ def test_a_damaged_latest_checkpoint_is_named_in_one_line(small_run, tmp_path, c
     run = shutil.copytree(small_run, tmp_path / "run")
     latest = checkpoint.latest(checkpoint.manager(str(run), read_only=True))
     damaged = run / "checkpoints" / str(latest)
-    (damaged / "meta" / "metadata").unlink()  # as a copy cut short would leave it
+    meta = damaged / "meta" / "metadata"
+    kept = meta.read_bytes()
+    meta.unlink()  # as a copy cut short would leave it
     assert main(["--resume", str(run), "--steps", "1000"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == (f"error: --resume {run}: the checkpoint {damaged} cannot be read (FileNotFoundError); delete it "
                    "to resume from the one before it")
+    meta.write_bytes(kept)
+    cut_short(damaged / "state")  # the metadata whole, the state's arrays cut short
+    assert main(["--resume", str(run), "--steps", "1000"]) == 2
+    err = capsys.readouterr().err.strip()  # one line: not the other reads' tracebacks either
+    assert re.fullmatch(rf"error: --resume {re.escape(str(run))}: the checkpoint {re.escape(str(damaged))} cannot "
+                        rf"be read \((ValueError|Exception)\); delete it to resume from the one before it", err), err
     shutil.rmtree(damaged)
     assert checkpoint.latest(checkpoint.manager(str(run), read_only=True)) == latest - 1  # the one kept before it
 
@@ -136,17 +145,31 @@ def test_a_saved_policy_evaluates_on_its_own(small_run, capsys):
     assert "sac-seed0: return" in out and "troac-seed0: return" in out and "over 3 episodes" in out
 
 
-def test_evaluate_names_a_damaged_latest_checkpoint_in_one_line(small_run, tmp_path, capsys):
+def cut_short(directory):
+    """Every array data file below `directory` cut to 20 bytes, as an interrupted copy leaves them."""
+    data = [path for path in directory.rglob("*") if path.is_file() and path.parent.name == "d"]
+    assert data  # orbax's OCDBT layout: the arrays' bytes live in .../ocdbt.process_0/d/
+    for path in data:
+        path.write_bytes(path.read_bytes()[:20])
+
+
+@pytest.mark.parametrize("damage, error", [
+    (lambda policy: (policy / "_METADATA").unlink(), "ValueError"),  # the tree structure: lost
+    # the arrays' bytes cut short: whichever read fails first names the error, tensorstore's
+    # ValueError or orbax's bare Exception around it
+    (cut_short, "(ValueError|Exception)"),
+])
+def test_evaluate_names_a_damaged_latest_checkpoint_in_one_line(small_run, tmp_path, capsys, damage, error):
     from jtroac import checkpoint
     from jtroac.evaluate import main as evaluate_main
 
     run = shutil.copytree(small_run, tmp_path / "run")
     damaged = run / "checkpoints" / str(checkpoint.latest(checkpoint.manager(str(run), read_only=True)))
-    (damaged / "policy" / "_METADATA").unlink()  # the policy's tree structure: orbax cannot restore without it
+    damage(damaged / "policy")
     assert evaluate_main([str(run), "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"error: RUN_DIR {run}: the checkpoint {damaged} cannot be read (ValueError); delete it "
-                   "to evaluate the one before it")
+    assert re.fullmatch(rf"error: RUN_DIR {re.escape(str(run))}: the checkpoint {re.escape(str(damaged))} cannot "
+                        rf"be read \({error}\); delete it to evaluate the one before it", err), err
     shutil.rmtree(damaged)
     assert evaluate_main([str(run), "--episodes", "1"]) == 0
 
