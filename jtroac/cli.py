@@ -16,6 +16,7 @@ from typing import Optional
 
 from jtroac.config import ALGOS, Config, HParams, preset
 from jtroac.envs import ENVS, default_episode_length, physics_error
+from jtroac.paths import file_in_the_way
 from jtroac.rundir import checkpoint_dir, hparams_dict
 
 
@@ -402,10 +403,8 @@ def check_has_checkpoint(run_dir: str):
 
 def check_not_a_file(out: str):
     """An --out to create or write into must not be a file, or lie below one."""
-    existing = os.path.abspath(out)
-    while not os.path.exists(existing):
-        existing = os.path.dirname(existing)
-    if not os.path.isdir(existing):
+    existing = file_in_the_way(out)
+    if existing is not None:
         raise UsageError(f"--out {out}: {existing} is a file, not a directory")
 
 

@@ -26,7 +26,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import tyro  # noqa: E402
 
+from jtroac.paths import file_in_the_way  # noqa: E402
+
 COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
+SHADES = {"sac": "Blues", "oac": "Oranges", "troac": "Greens"}  # for several grid points of one algorithm
+LINE_STYLES = ("-", "--", ":", "-.")
 # What a run directory holds once its first epoch is logged, and the figures read.
 RUN_FILES = ("config.json", "metrics.csv", "histograms.npz")
 
@@ -60,8 +64,19 @@ def group_of(agent: str) -> str:
     return re.sub(r"-seed\d+$", "", agent)
 
 
-def colour(group: str):
-    return COLOURS.get(group.split("-")[0])
+def styles(groups) -> dict[str, dict]:
+    """{group: matplotlib style}: the colour says the algorithm; a grid's points of one algorithm
+    (oac-delta5, oac-delta23.53) get shades of it and line styles of their own, told apart."""
+    by_algo = defaultdict(list)
+    for group in groups:
+        by_algo[group.split("-")[0]].append(group)
+    style = {}
+    for algo, members in by_algo.items():
+        for i, group in enumerate(members):
+            shade = 0.45 + 0.5 * i / (len(members) - 1) if len(members) > 1 else None
+            color = COLOURS.get(algo) if shade is None else plt.get_cmap(SHADES.get(algo, "Greys"))(shade)
+            style[group] = {"color": color, "linestyle": LINE_STYLES[i % len(LINE_STYLES)]}
+    return style
 
 
 def by_env(runs: list[Run]) -> dict[str, list[Run]]:
@@ -78,10 +93,12 @@ def curves(runs: list[Run], column: str) -> dict[str, pd.DataFrame]:
 
 
 def band_plot(ax, runs, column, ylabel):
-    for group, table in curves(runs, column).items():
+    tables = curves(runs, column)
+    style = styles(tables)
+    for group, table in tables.items():
         mean, std = table.mean(axis=1), table.std(axis=1).fillna(0.0)
-        ax.plot(table.index, mean, label=group, color=colour(group))
-        ax.fill_between(table.index, mean - 2 * std, mean + 2 * std, alpha=0.2, color=colour(group))
+        ax.plot(table.index, mean, label=group, **style[group])
+        ax.fill_between(table.index, mean - 2 * std, mean + 2 * std, alpha=0.2, color=style[group]["color"])
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
     ax.legend()
@@ -114,12 +131,13 @@ def plot_actions(env: str, runs: list[Run], out: str) -> str:
     rows = -(-dims // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.5 * cols, 2.8 * rows), squeeze=False)
     centres = (edges[:-1] + edges[1:]) / 2
+    style = styles(density)
     for d, ax in enumerate(axes.flat):
         if d >= dims:
             ax.axis("off")
             continue
         for group, dens in density.items():
-            ax.step(centres, dens[d], where="mid", label=group, color=colour(group))
+            ax.step(centres, dens[d], where="mid", label=group, **style[group])
         ax.set_title(f"action dimension {d}")
         ax.set_xlim(-1, 1)
     axes.flat[0].legend()
@@ -202,8 +220,12 @@ def main(argv=None) -> int:
     if not args.run_dirs:
         print("error: give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]", file=sys.stderr)
         return 2
-    if not args.out.strip() or (os.path.exists(args.out) and not os.path.isdir(args.out)):
+    if not args.out.strip():
         print(f"error: --out must name a directory for the figures, got {args.out!r}", file=sys.stderr)
+        return 2
+    existing = file_in_the_way(args.out)
+    if existing is not None:
+        print(f"error: --out {args.out}: {existing} is a file, not a directory for the figures", file=sys.stderr)
         return 2
     runs = []
     for d in args.run_dirs:

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from jtroac import checkpoint
-from jtroac.plot import action_density, group_of, load_run, main as plot_main
+from jtroac.plot import action_density, group_of, load_run, main as plot_main, styles
 from jtroac.train import Diverged, main as train_main
 
 import reproduce  # experiments/ is on the path: conftest.py
@@ -77,10 +77,13 @@ def test_plot_refuses_a_damaged_run_or_a_file_as_out_in_one_line(run_dir, tmp_pa
     assert plot_main([str(damaged), "--out", str(tmp_path / "f")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith(f"error: {damaged}: its run files cannot be read (EmptyDataError")
-    (tmp_path / "file").write_text("")
-    for out in ("", str(tmp_path / "file")):
-        assert plot_main([str(run_dir), "--out", out]) == 2
-        assert capsys.readouterr().err.strip() == f"error: --out must name a directory for the figures, got {out!r}"
+    assert plot_main([str(run_dir), "--out", ""]) == 2
+    assert capsys.readouterr().err.strip() == "error: --out must name a directory for the figures, got ''"
+    file = tmp_path / "file"
+    file.write_text("")
+    for out in (file, file / "figures"):  # a file, or a folder below one
+        assert plot_main([str(run_dir), "--out", str(out)]) == 2
+        assert capsys.readouterr().err.strip() == f"error: --out {out}: {file} is a file, not a directory for the figures"
     assert not (tmp_path / "f").exists()
 
 
@@ -247,3 +250,12 @@ def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, cap
     assert reproduce.main(args) == 1
     assert capsys.readouterr().err == ("error: pendulum: agent sac-seed0 produced a non-finite eval_return in epoch 2;"
                                        " stopping\n")
+
+
+def test_grid_points_of_one_algorithm_are_told_apart_in_the_figures():
+    style = styles(["sac", "oac", "oac-delta5", "oac-delta23.53", "troac"])
+    assert style["sac"] == {"color": "tab:blue", "linestyle": "-"}  # alone: the algorithm's colour
+    assert style["troac"] == {"color": "tab:green", "linestyle": "-"}
+    oac = [style[g] for g in ("oac", "oac-delta5", "oac-delta23.53")]
+    assert len({s["linestyle"] for s in oac}) == 3 and len({tuple(s["color"]) for s in oac}) == 3
+    assert all(s["color"][0] > s["color"][2] for s in oac)  # shades of orange: more red than blue
