@@ -256,7 +256,8 @@ def silence_abandoned_reads(path: str):
     shown = sys.unraisablehook
 
     def hook(unraisable):
-        if not inspect.iscoroutine(unraisable.object):
+        code = unraisable.object.cr_code if inspect.iscoroutine(unraisable.object) else None
+        if code is None or "orbax" not in code.co_filename:
             shown(unraisable)
 
     sys.unraisablehook = hook
