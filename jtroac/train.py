@@ -37,7 +37,7 @@ from jtroac.config import Config, HParams
 from jtroac.envs import AutoReset, EnvState, make_env, step_keeping_types, strip_weak_types
 from jtroac.exploration import Exploration, explore
 from jtroac.networks import confidence_bound
-from jtroac.rundir import epoch_rows
+from jtroac.rundir import checkpoint_dir, epoch_rows
 
 
 @struct.dataclass
@@ -282,8 +282,6 @@ def unreadable_checkpoint_refused(run_dir: str, step: int, option: str = "--resu
     try:
         yield
     except Exception as error:  # tensorstore raises a bare Exception for a data file cut short
-        from jtroac.rundir import checkpoint_dir
-
         path = os.path.join(checkpoint_dir(run_dir), str(step))
         silence_abandoned_reads(path)
         time.sleep(1.0)  # the abandoned reads, of local files, end within moments
@@ -412,7 +410,7 @@ def train(
     """
     started = time.perf_counter()
     from jtroac import checkpoint
-    from jtroac.rundir import RunWriter, checkpoint_dir
+    from jtroac.rundir import RunWriter
     from jtroac.sharding import gather
 
     mngr = checkpoint.manager(run_dir) if run_dir and (checkpoint_every or resume or time_limit_s) else None
