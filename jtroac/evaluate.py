@@ -9,7 +9,6 @@ Loads only the actors' parameters from the run's latest checkpoint (policy-only 
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
 from typing import Optional
 
@@ -66,9 +65,6 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
 
 def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv, prog="python -m jtroac.evaluate")
-    if not os.path.exists(os.path.join(args.run_dir, "config.json")):
-        print(f"error: {args.run_dir} is not a run directory (no config.json)", file=sys.stderr)
-        return 2
     from jtroac.cli import UsageError
     from jtroac.train import ResumeError
 

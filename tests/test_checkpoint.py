@@ -198,15 +198,19 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
     assert "under --physics fast" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("content, reason", [("{bad", "config.json cannot be read"),
+@pytest.mark.parametrize("content, reason", [(None, "not a run directory (no config.json)"),
+                                             ("{bad", "config.json cannot be read"),
                                              ("[1]", "config.json was not written by python -m jtroac.train")])
-def test_evaluate_refuses_an_unreadable_config_json_in_one_line(tmp_path, capsys, content, reason):
+def test_evaluate_refuses_a_missing_or_unreadable_config_json_in_one_line(tmp_path, capsys, content, reason):
     from jtroac.evaluate import main as evaluate_main
 
-    (tmp_path / "config.json").write_text(content)
+    if content is not None:
+        (tmp_path / "config.json").write_text(content)
     assert evaluate_main([str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith(f"error: RUN_DIR {tmp_path}: {reason}")
+    assert evaluate_main([str(tmp_path / "nowhere")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: RUN_DIR {tmp_path / 'nowhere'}: not a run directory (no config.json)"
 
 
 def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_path, capsys):
