@@ -248,25 +248,33 @@ class ResumeError(RuntimeError):
     """A run directory that cannot be resumed as asked."""
 
 
+_silenced_paths: set[str] = set()  # the damaged checkpoints whose abandoned reads stay quiet
+
+
 def silence_abandoned_reads(path: str):
     """After a damaged checkpoint's first failed read, orbax stops awaiting the others, and Python
     and asyncio print a traceback for each as they collect it ("Exception ignored in", "... exception
     was never retrieved"), after the one-line refusal. Those of orbax's coroutines and tasks, or of
-    reads of `path`, are silenced for good; every other one still prints."""
-    shown = sys.unraisablehook
+    reads of `path`, are silenced for good; every other one still prints. The hook and the filter
+    are installed once per process, so a process that meets many damaged checkpoints (the tests, a
+    notebook) does not stack them."""
+    if not _silenced_paths:
+        shown = sys.unraisablehook
 
-    def hook(unraisable):
-        code = unraisable.object.cr_code if inspect.iscoroutine(unraisable.object) else None
-        if code is None or "orbax" not in code.co_filename:
-            shown(unraisable)
+        def hook(unraisable):
+            code = unraisable.object.cr_code if inspect.iscoroutine(unraisable.object) else None
+            if code is None or "orbax" not in code.co_filename:
+                shown(unraisable)
 
-    sys.unraisablehook = hook
+        sys.unraisablehook = hook
 
-    def abandoned(record) -> bool:
-        message = record.getMessage()
-        return "exception was never retrieved" in message and ("orbax" in message or path in message)
+        def abandoned(record) -> bool:
+            message = record.getMessage()
+            return "exception was never retrieved" in message and (
+                "orbax" in message or any(silenced in message for silenced in _silenced_paths))
 
-    logging.getLogger("asyncio").addFilter(lambda record: not abandoned(record))
+        logging.getLogger("asyncio").addFilter(lambda record: not abandoned(record))
+    _silenced_paths.add(path)
 
 
 @contextlib.contextmanager

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import logging
 import os
 import re
 import shutil
@@ -20,7 +21,7 @@ from jtroac.cli import Agent
 from jtroac.config import Config, preset
 from jtroac.envs import Pendulum
 from jtroac.evaluate import evaluate
-from jtroac.train import Diverged, learning_metrics, main, train
+from jtroac.train import Diverged, learning_metrics, main, silence_abandoned_reads, train
 
 RUN = [
     "--algo", "sac,troac", "--env", "pendulum", "--steps", "6000", "--epoch-steps", "2000", "--warmup", "500",
@@ -273,3 +274,15 @@ def test_a_non_finite_state_behind_finite_figures_stops_the_run_before_its_check
     assert checkpoint.latest(checkpoint.manager(run_dir)) is None
     metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))  # the epoch's figures, all finite, are kept
     assert len(metrics) == 1 and np.isfinite(metrics[["eval_return", "train_return"]]).all(axis=None)
+
+
+def test_abandoned_reads_are_silenced_by_one_hook_and_one_filter_per_process():
+    silence_abandoned_reads("/runs/a/checkpoints/3")
+    hook, filters = sys.unraisablehook, list(logging.getLogger("asyncio").filters)
+    silence_abandoned_reads("/runs/b/checkpoints/7")  # a second damaged checkpoint: nothing stacks
+    assert sys.unraisablehook is hook and logging.getLogger("asyncio").filters == filters
+    quiet = logging.LogRecord("asyncio", logging.ERROR, "", 0, "Task exception was never retrieved: "
+                              "reading /runs/b/checkpoints/7/state", None, None)
+    loud = logging.LogRecord("asyncio", logging.ERROR, "", 0, "Task exception was never retrieved: "
+                             "reading /runs/c/checkpoints/1/state", None, None)
+    assert not logging.getLogger("asyncio").filter(quiet) and logging.getLogger("asyncio").filter(loud)
