@@ -73,8 +73,10 @@ def styles(groups) -> dict[str, dict]:
     style = {}
     for algo, members in by_algo.items():
         for i, group in enumerate(members):
-            shade = 0.45 + 0.5 * i / (len(members) - 1) if len(members) > 1 else None
-            color = COLOURS.get(algo) if shade is None else plt.get_cmap(SHADES.get(algo, "Greys"))(shade)
+            if len(members) == 1:
+                color = COLOURS.get(algo)
+            else:
+                color = plt.get_cmap(SHADES.get(algo, "Greys"))(0.45 + 0.5 * i / (len(members) - 1))
             style[group] = {"color": color, "linestyle": LINE_STYLES[i % len(LINE_STYLES)]}
     return style
 
