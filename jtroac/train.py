@@ -256,9 +256,8 @@ def silence_abandoned_reads(path: str):
     and asyncio print a traceback for each as they collect it ("Exception ignored in", "... exception
     was never retrieved"), after the one-line refusal. Those of orbax's coroutines and tasks, or of
     reads of `path` or of any damaged checkpoint silenced before, stay silent for good; every other
-    one still prints. The hook and the filter
-    are installed once per process, so a process that meets many damaged checkpoints (the tests, a
-    notebook) does not stack them."""
+    one still prints. The hook and the filter are installed once per process, so a process that
+    meets many damaged checkpoints (the tests, a notebook) does not stack them."""
     if not _silenced_paths:
         shown = sys.unraisablehook
 
