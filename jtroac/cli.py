@@ -49,7 +49,7 @@ class Args:
     episode_length: Optional[int] = None
     """Time limit in steps (default 1000; 200 for pendulum)."""
     warmup: int = 10_000
-    """Warm-up transitions from the unshifted policy, with no gradient steps (paper: 10 000)."""
+    """Warm-up transitions from the unshifted policy, no gradient steps; a multiple of --num-envs, rounded up."""
     batch_size: int = 256
     buffer_size: Optional[int] = None
     """Replay capacity per agent (default: min(1e6, steps))."""

@@ -139,7 +139,8 @@ def make_train(config: Config, env=None) -> Trainer:
             state = state.replace(obs_stats=obs_stats)
             obs = observe(obs_stats, raw_obs)
             mu, std = nets.actor.apply(state.learner.actor_params, obs)
-        # Warm-up: the first `warmup` transitions come from the unshifted policy pi_T.
+        # Warm-up: the first `warmup` transitions come from the unshifted policy pi_T, rounded up
+        # to whole vector steps (a per-env mask would split the search's lax.cond for one step).
         exploring = t * num_envs >= config.warmup
         zeros = jnp.zeros((num_envs,), jnp.float32)
         with jax.named_scope("search"):

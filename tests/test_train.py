@@ -153,13 +153,21 @@ def test_exploration_samples_around_the_ucb_step_of_the_current_critics():
         assert np.abs(np.asarray(wrong - expected)).max() > 1e-2
 
 
-def test_updates_per_vector_step_follow_num_envs_times_utd():
-    config = Config(**{**TINY.__dict__, "num_envs": 4, "utd": 0.5, "epoch_steps": 200, "warmup": 100})
+@pytest.mark.parametrize(
+    "warmup, learning_steps, exploring_steps",
+    [
+        # 50 vector steps of 4 envs; learning from t = 24 ((t + 1) * 4 >= 100), exploring from t = 25
+        (100, 26, 25),
+        # a warm-up that is not a multiple of 4 ends on a whole vector step: 102 becomes 104
+        (102, 25, 24),
+    ],
+)
+def test_updates_per_vector_step_follow_num_envs_times_utd(warmup, learning_steps, exploring_steps):
+    config = Config(**{**TINY.__dict__, "num_envs": 4, "utd": 0.5, "epoch_steps": 200, "warmup": warmup})
     trainer = make_train(config)
     _, summaries = run_epochs(trainer, agents_of(("sac", 0)), epochs=1)
-    # 50 vector steps of 4 envs; learning from vector step 24 on ((t + 1) * 4 >= 100): 26 steps x 2 updates
-    assert int(summaries[0]["gradient_steps"][0]) == 26 * 2
-    assert int(summaries[0]["exploration_steps"][0]) == 25 * 4
+    assert int(summaries[0]["gradient_steps"][0]) == learning_steps * 2  # utd 0.5 x 4 envs
+    assert int(summaries[0]["exploration_steps"][0]) == exploring_steps * 4
 
 
 # Measured on the 2-core CPU (2026-12-14): after 14 000 steps the three agents' mean
