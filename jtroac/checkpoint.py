@@ -33,15 +33,35 @@ def _non_empty(tree) -> dict:
     return {str(i): leaf for i, leaf in enumerate(leaves) if leaf.size > 0}
 
 
+def layout(tree) -> list[str]:
+    """Each leaf that `_non_empty` numbers, in its order: its path in the state, shape and dtype.
+    Saved beside the state, it tells a checkpoint of another version of the state's fields from
+    one whose arrays would merely load into the wrong fields."""
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return [f"{jax.tree_util.keystr(path)} {tuple(leaf.shape)} {leaf.dtype}" for path, leaf in leaves if leaf.size > 0]
+
+
+def layout_difference(meta: dict, like) -> str | None:
+    """The first leaf where the checkpoint's layout (its meta) and `like`'s differ, or None. Checkpoints
+    saved before layouts were recorded have none, and pass."""
+    saved, now = meta.get("layout"), layout(like)
+    if saved is None or saved == now:
+        return None
+    i = next(i for i in range(max(len(saved), len(now))) if saved[i:i + 1] != now[i:i + 1])
+    old, new = (saved[i] if i < len(saved) else "nothing"), (now[i] if i < len(now) else "nothing")
+    return f"array {i} is {old} there, {new} here"
+
+
 def save(mngr: ocp.CheckpointManager, epochs_done: int, states, with_buffer: bool):
     """Saves after `epochs_done` epochs. Without the buffer, the state item keeps everything else."""
     state = states if with_buffer else states.replace(buffer=None)
+    meta = {"epochs_done": epochs_done, "with_buffer": with_buffer, "layout": layout(state)}
     mngr.save(
         epochs_done,
         args=ocp.args.Composite(
             state=ocp.args.StandardSave(_non_empty(state)),
             policy=ocp.args.StandardSave(policy_of(states)),
-            meta=ocp.args.JsonSave({"epochs_done": epochs_done, "with_buffer": with_buffer}),
+            meta=ocp.args.JsonSave(meta),
         ),
     )
     mngr.wait_until_finished()
@@ -60,13 +80,16 @@ def restore_meta(mngr: ocp.CheckpointManager, step: int) -> dict:
     return mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
 
 
-def _abstract(tree):
-    return jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, tree)
+def abstract(tree):
+    """`tree` with its non-empty arrays replaced by their shapes, dtypes and shardings: a target for
+    restore_state that holds no device memory, so the state it stands for can be freed first."""
+    return jax.tree_util.tree_map(lambda x: ocp.utils.to_shape_dtype_struct(x) if x.size > 0 else x, tree)
 
 
 def restore_state(mngr: ocp.CheckpointManager, step: int, like):
-    """The whole state, shaped and sharded like `like` (a state from init: its empty leaves are kept)."""
-    target = ocp.args.StandardRestore(_abstract(_non_empty(like)))
+    """The whole state, shaped and sharded like `like` (a state from init, or its `abstract`: its
+    empty leaves are kept)."""
+    target = ocp.args.StandardRestore(abstract(_non_empty(like)))
     saved = mngr.restore(step, args=ocp.args.Composite(state=target))["state"]
     leaves, treedef = jax.tree_util.tree_flatten(like)
     return jax.tree_util.tree_unflatten(treedef, [saved.get(str(i), leaf) for i, leaf in enumerate(leaves)])

@@ -14,6 +14,8 @@ import os
 import sys
 from typing import Optional
 
+import numpy as np
+
 from jtroac.config import ALGOS, Config, HParams, preset
 from jtroac.envs import ENVS, default_episode_length, physics_error
 from jtroac.paths import file_in_the_way
@@ -162,27 +164,39 @@ def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
 MAX_K = 1000
 
 
+def as_float32(value: float) -> float:
+    """`value` as the device holds it: float32, with subnormals flushed to zero as GPUs do."""
+    with np.errstate(over="ignore"):  # beyond float32's range is inf, which the rules refuse where they must
+        held = float(np.float32(value))
+    return 0.0 if abs(held) < np.finfo(np.float32).tiny else held
+
+
+# Each float grid option's valid values: (test, the rule a message states). A value must pass
+# as given and as float32, which may round it onto a bound: --alpha 0.99999999 is 1.0 there, and
+# --lr 1e-46 is 0, a run that trains nothing.
+FLOAT_RULES = {
+    "alpha": (lambda a: 0.0 < a < 1.0, "must be in (0, 1) (the backtracking coefficient)"),
+    "delta": (lambda d: 0.0 <= d < math.inf, "must be a finite number >= 0 (0 is SAC's exploration)"),
+    "gamma": (lambda g: 0.0 <= g <= 1.0, "must be in [0, 1]"),
+    "tau": (lambda t: 0.0 < t <= 1.0, "must be in (0, 1]"),
+    "lr": (lambda lr: 0.0 < lr < math.inf, "must be a finite number > 0"),
+    "beta_ub": (math.isfinite, "must be a finite number"),
+    "beta_lb": (math.isfinite, "must be a finite number"),
+    "reward_scale": (lambda r: 0.0 < r < math.inf, "must be a finite number > 0"),
+}
+
+
 def grids(args: Args) -> dict[str, list]:
     """Each grid option's values, validated."""
     values = {name: _parse_list(name, getattr(args, name), int if name == "K" else float) for name in GRID_OPTIONS}
-    for a in values["alpha"]:
-        _check(0.0 < a < 1.0, f"--alpha must be in (0, 1) (the backtracking coefficient), got {a:g}")
+    for name, (valid, rule) in FLOAT_RULES.items():
+        for v in values[name]:
+            _check(valid(v), f"{_option(name)} {rule}, got {v:g}")
+            _check(valid(as_float32(v)), f"{_option(name)} {rule}, got {v!r}, which float32 (the device's "
+                   f"precision) holds as {as_float32(v):g}")
     for k in values["K"]:
         _check(k >= 0, f"--K must be an integer >= 0 (the number of backtracking steps), got {k}")
         _check(k <= MAX_K, f"--K must be at most {MAX_K} (the j histogram keeps K + 2 counts per agent), got {k}")
-    for d in values["delta"]:
-        _check(0.0 <= d < math.inf, f"--delta must be a finite number >= 0 (0 is SAC's exploration), got {d:g}")
-    for g in values["gamma"]:
-        _check(0.0 <= g <= 1.0, f"--gamma must be in [0, 1], got {g:g}")
-    for t in values["tau"]:
-        _check(0.0 < t <= 1.0, f"--tau must be in (0, 1], got {t:g}")
-    for lr in values["lr"]:
-        _check(0.0 < lr < math.inf, f"--lr must be a finite number > 0, got {lr:g}")
-    for name in ("beta_ub", "beta_lb"):
-        for b in values[name]:
-            _check(math.isfinite(b), f"{_option(name)} must be a finite number, got {b:g}")
-    for r in values["reward_scale"]:
-        _check(0.0 < r < math.inf, f"--reward-scale must be a finite number > 0, got {r:g}")
     for name, vals in values.items():  # agent names print grid values with :g (6 significant digits)
         labels = [f"{v:g}" for v in vals]
         for i, label in enumerate(labels):
@@ -243,8 +257,8 @@ def config(args: Args) -> Config:
         f"got {args.num_envs} * {args.utd:g} = {updates:g}",
     )
     _check(args.warmup >= 0, f"--warmup must be >= 0, got {args.warmup}")
-    _check(args.steps >= args.warmup, f"--steps must be at least --warmup ({args.warmup}), got {args.steps}")
     _check(args.steps > 0, f"--steps must be > 0, got {args.steps}")
+    _check(args.steps >= args.warmup, f"--steps must be at least --warmup ({args.warmup}), got {args.steps}")
     _check(args.steps < 2**31, f"--steps must be below 2**31 (steps are counted in int32), got {args.steps}")
     _check(args.out is None or args.out.strip() != "", f"--out must name a directory, got {args.out!r}")
     epoch_steps = min(args.epoch_steps, args.steps)
@@ -270,6 +284,9 @@ def config(args: Args) -> Config:
     _check(all(w >= 1 for w in args.hidden) and args.hidden, f"--hidden must be positive widths, got {args.hidden}")
     episode_length = args.episode_length if args.episode_length is not None else default_episode_length(args.env)
     _check(episode_length >= 1, f"--episode-length must be >= 1, got {episode_length}")
+    for option, value in (("--batch-size", args.batch_size), ("--buffer-size", buffer_size),
+                          ("--episode-length", episode_length), ("--eval-episodes", args.eval_episodes)):
+        _check(value < 2**31, f"{option} must be below 2**31 (the trainer counts in int32), got {value}")
     return Config(
         env=args.env,
         total_steps=args.steps,
@@ -289,13 +306,15 @@ def config(args: Args) -> Config:
 
 
 def _given(argv, option: str) -> str | None:
-    """The value of `option` on the command line (`--option VALUE` or `--option=VALUE`), if given."""
+    """The value of `option` on the command line (`--option VALUE` or `--option=VALUE`), if given;
+    the last one where it is given twice, as tyro takes it."""
+    value = None
     for i, arg in enumerate(argv):
         if arg == option and i + 1 < len(argv):
-            return argv[i + 1]
-        if arg.startswith(option + "="):
-            return arg.split("=", 1)[1]
-    return None
+            value = argv[i + 1]
+        elif arg.startswith(option + "="):
+            value = arg.split("=", 1)[1]
+    return value
 
 
 def options_among(argv, options) -> list[str]:
@@ -419,11 +438,23 @@ def check_fresh(out: str):
         raise UsageError(f"--out {out} already holds a run (its metrics.csv): choose another --out, or delete it")
 
 
+def several_hosts() -> bool:
+    """Whether the usual variables (a coordinator address and a process count) join hosts."""
+    return bool(os.environ.get("JAX_COORDINATOR_ADDRESS") and os.environ.get("JAX_NUM_PROCESSES"))
+
+
+def check_out_for_hosts(args: Args):
+    """Hosts that run one sweep write one run directory: each would stamp its own default name."""
+    _check(not several_hosts() or args.out is not None or args.resume is not None,
+           "--out is needed when several hosts run (JAX_COORDINATOR_ADDRESS and JAX_NUM_PROCESSES are set): "
+           "give every host the same directory, on a filesystem they share")
+
+
 def initialize_distributed():
-    """Joins several hosts when the usual variables are set (a coordinator address and a process count)."""
+    """Joins several hosts when the usual variables are set (see several_hosts)."""
     import jax
 
-    if os.environ.get("JAX_COORDINATOR_ADDRESS") and os.environ.get("JAX_NUM_PROCESSES"):
+    if several_hosts():
         jax.distributed.initialize(
             coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
             num_processes=int(os.environ["JAX_NUM_PROCESSES"]),

@@ -278,6 +278,19 @@ def silence_abandoned_reads(path: str):
     _silenced_paths.add(path)
 
 
+def writes_run_files() -> bool:
+    """Whether this process writes the run directory's files: the first of several hosts, or the only one."""
+    return jax.process_index() == 0
+
+
+def what_failed(error: BaseException, limit: int = 160) -> str:
+    """An error's type and the first line of its message, cut to `limit` characters: enough to tell
+    a damaged file from, say, a device out of memory, in a one-line message."""
+    lines = str(error).strip().splitlines()
+    text = f"{type(error).__name__}: {lines[0]}" if lines else type(error).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 @contextlib.contextmanager
 def unreadable_checkpoint_refused(run_dir: str, step: int, option: str = "--resume", then: str = "resume from"):
     """A damaged checkpoint (a file lost or cut short) as a ResumeError that names it, not orbax's
@@ -295,8 +308,8 @@ def unreadable_checkpoint_refused(run_dir: str, step: int, option: str = "--resu
         silence_abandoned_reads(path)
         time.sleep(1.0)  # the abandoned reads, of local files, end within moments
         sys.stderr = shown
-        raise ResumeError(f"{option} {run_dir}: the checkpoint {path} cannot be read ({type(error).__name__}); "
-                          f"delete it to {then} the one before it") from None
+        raise ResumeError(f"{option} {run_dir}: the checkpoint {path} cannot be read ({what_failed(error)}); "
+                          f"if it is damaged, delete it to {then} the one before it") from None
     finally:
         if sys.stderr is held:
             sys.stderr = shown
@@ -442,13 +455,22 @@ def train(
     prepared = prepare(config, agents, env, compiler_options=compiler_options)
     states, hparams = prepared.states, prepared.hparams
     # states is now the only reference to the initial state: the first epoch donates it, and a
-    # resume below drops it (two full states with their replay buffers may not fit).
+    # resume below frees it before reading (two full states with their replay buffers may not fit).
     prepared = prepared._replace(states=None)
     if resume:
+        difference = checkpoint.layout_difference(meta, states)
+        if difference is not None:
+            raise ResumeError(f"--resume {run_dir}: the checkpoint after epoch {start_epoch} holds another "
+                              f"state than this version of jtroac trains ({difference}); continue it with the "
+                              "version that wrote it")
+        like, states = checkpoint.abstract(states), None
         with unreadable_checkpoint_refused(run_dir, start_epoch):
-            states = checkpoint.restore_state(mngr, start_epoch, states)
+            states = checkpoint.restore_state(mngr, start_epoch, like)
         log(f"resumed from the checkpoint after epoch {start_epoch}")
-    writer = RunWriter(run_dir, config, agents, extra, resume_epoch=start_epoch if resume else None) if run_dir else None
+    # Several hosts share one run directory: the first alone writes its files (orbax's checkpoints
+    # take every process, each saving its own shards).
+    writes_files = run_dir and writes_run_files()
+    writer = RunWriter(run_dir, config, agents, extra, resume_epoch=start_epoch if resume else None) if writes_files else None
     steps_fn, finish_fn, compile_s = prepared.train_steps, prepared.finish_epoch, prepared.compile_seconds
     log(f"compiled {len(agents)} agent(s) on {prepared.num_devices} device(s) in {compile_s:.1f} s")
     rows = []
@@ -477,9 +499,7 @@ def train(
         try:
             check_finite(agents, epoch, summaries, state_finite)
         except Diverged as error:
-            kept = checkpoint.latest(mngr) if mngr else None
-            where = f"the last good checkpoint (after epoch {kept}) is kept" if kept else "no checkpoint was saved"
-            raise Diverged(f"{error}; stopping: {where}") from None
+            raise Diverged(f"{error}; stopping: {what_is_kept(mngr, checkpoint_buffer)}") from None
         done = epoch + 1
         out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
         # Every run that keeps checkpoints (a manager: checkpoint_every, resume or a time limit) saves its
@@ -492,6 +512,19 @@ def train(
             log(f"stopping after epoch {done} at the time limit; continue with --resume {run_dir}")
             break
     return rows
+
+
+def what_is_kept(mngr, checkpoint_buffer: bool) -> str:
+    """What a run that stops on a non-finite value leaves to go on from, for its message."""
+    from jtroac import checkpoint
+
+    kept = checkpoint.latest(mngr) if mngr else None
+    if not kept:
+        return "no checkpoint was saved"
+    where = f"the last good checkpoint (after epoch {kept}) is kept"
+    if not checkpoint_buffer:  # saved without the replay buffers: a policy to evaluate, not a run to resume
+        where += " (without replay buffers: evaluate it with python -m jtroac.evaluate; it cannot be resumed)"
+    return where
 
 
 def mean_of_finite(values) -> float:
@@ -531,6 +564,7 @@ def main(argv=None) -> int:
             cli.check_has_checkpoint(args.resume)
         else:
             cli.check_fresh(out)
+        cli.check_out_for_hosts(args)
         cli.initialize_distributed()
         agent_sharding(len(agents))
     except (cli.UsageError, ShardingError) as error:

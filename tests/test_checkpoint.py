@@ -21,7 +21,7 @@ from jtroac.cli import Agent
 from jtroac.config import Config, preset
 from jtroac.envs import Pendulum
 from jtroac.evaluate import evaluate
-from jtroac.train import Diverged, learning_metrics, main, silence_abandoned_reads, train
+from jtroac.train import Diverged, learning_metrics, main, silence_abandoned_reads, train, what_is_kept
 
 RUN = [
     "--algo", "sac,troac", "--env", "pendulum", "--steps", "6000", "--epoch-steps", "2000", "--warmup", "500",
@@ -94,6 +94,40 @@ def test_resume_writes_into_its_own_directory_and_refuses_another_out(small_run,
     assert not (tmp_path / "elsewhere").exists()
 
 
+def test_resume_frees_the_initial_state_before_it_reads_the_checkpoint(small_run, tmp_path, monkeypatch):
+    import jax
+
+    run = shutil.copytree(small_run, tmp_path / "run")
+    buffer_shape = (2, 400, 3)  # the replay buffer's observations: 2 agents, min(1e6, 400 steps), pendulum's 3
+    restore, seen = checkpoint.restore_state, {}
+
+    def watched(mngr, step, like):  # two full states, the initial one and the restored, may not fit
+        seen["before"] = {a.shape for a in jax.live_arrays() if not a.is_deleted()}
+        seen["like"] = [leaf for leaf in jax.tree_util.tree_leaves(like) if leaf.size > 0]
+        states = restore(mngr, step, like)
+        seen["after"] = {a.shape for a in jax.live_arrays() if not a.is_deleted()}
+        return states
+
+    monkeypatch.setattr(checkpoint, "restore_state", watched)
+    assert main(["--resume", str(run), "--steps", "600"]) == 0
+    assert all(isinstance(leaf, jax.ShapeDtypeStruct) for leaf in seen["like"])
+    assert buffer_shape not in seen["before"] and buffer_shape in seen["after"]
+
+
+def test_resume_of_a_checkpoint_with_another_state_layout_is_refused_in_one_line(small_run, tmp_path, capsys):
+    run = shutil.copytree(small_run, tmp_path / "run")
+    metadata = run / "checkpoints" / "2" / "meta" / "metadata"
+    meta = json.loads(metadata.read_text())
+    first = meta["layout"][0]
+    meta["layout"][0] = first.replace(first.split(" ")[0], ".learner.a_field_of_another_version")
+    metadata.write_text(json.dumps(meta))
+    assert main(["--resume", str(run), "--steps", "600"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"error: --resume {run}: the checkpoint after epoch 2 holds another state than this version of "
+                   f"jtroac trains (array 0 is {meta['layout'][0]} there, {first} here); continue it with the version "
+                   "that wrote it")
+
+
 def test_resume_names_a_changed_lr_once(small_run, capsys):
     assert main(["--resume", str(small_run), "--lr", "0.001"]) == 2
     err = capsys.readouterr().err.strip()
@@ -118,14 +152,16 @@ def test_a_damaged_latest_checkpoint_is_named_in_one_line(small_run, tmp_path, c
     meta.unlink()  # as a copy cut short would leave it
     assert main(["--resume", str(run), "--steps", "1000"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"error: --resume {run}: the checkpoint {damaged} cannot be read (FileNotFoundError); delete it "
-                   "to resume from the one before it")
+    assert re.fullmatch(rf"error: --resume {re.escape(str(run))}: the checkpoint {re.escape(str(damaged))} cannot "
+                        rf"be read \(FileNotFoundError: .*metadata.*\); if it is damaged, delete it to resume from the "
+                        rf"one before it", err), err
     meta.write_bytes(kept)
     cut_short(damaged / "state")  # the metadata whole, the state's arrays cut short
     assert main(["--resume", str(run), "--steps", "1000"]) == 2
     err = capsys.readouterr().err.strip()  # one line: not the other reads' tracebacks either
     assert re.fullmatch(rf"error: --resume {re.escape(str(run))}: the checkpoint {re.escape(str(damaged))} cannot "
-                        rf"be read \((ValueError|Exception)\); delete it to resume from the one before it", err), err
+                        rf"be read \((ValueError|Exception)(: .*)?\); if it is damaged, delete it to resume from the one before "
+                        rf"it", err), err
     shutil.rmtree(damaged)
     assert checkpoint.latest(checkpoint.manager(str(run), read_only=True)) == latest - 1  # the one kept before it
 
@@ -170,7 +206,7 @@ def test_evaluate_names_a_damaged_latest_checkpoint_in_one_line(small_run, tmp_p
     assert evaluate_main([str(run), "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert re.fullmatch(rf"error: RUN_DIR {re.escape(str(run))}: the checkpoint {re.escape(str(damaged))} cannot "
-                        rf"be read \({error}\); delete it to evaluate the one before it", err), err
+                        rf"be read \({error}(: .*)?\); if it is damaged, delete it to evaluate the one before it", err), err
     shutil.rmtree(damaged)
     assert evaluate_main([str(run), "--episodes", "1"]) == 0
 
@@ -250,6 +286,20 @@ def test_a_run_that_goes_nan_stops_naming_agent_and_epoch_and_keeps_the_last_goo
         train(longer, agents, run_dir=run_dir, checkpoint_every=1, resume=True, env=NanPendulum(),
               log=lambda line: None)
     assert checkpoint.latest(checkpoint.manager(run_dir)) == 2
+
+
+def test_the_divergence_message_says_a_checkpoint_without_buffers_cannot_be_resumed(tmp_path):
+    config = Config(env="pendulum", total_steps=100, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
+                    episode_length=20, epoch_steps=100, eval_episodes=2)
+    run_dir = str(tmp_path / "small")
+    train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=run_dir, checkpoint_every=1,
+          checkpoint_buffer=False, log=lambda line: None)
+    mngr = checkpoint.manager(run_dir)
+    assert what_is_kept(mngr, checkpoint_buffer=False) == (
+        "the last good checkpoint (after epoch 1) is kept (without replay buffers: evaluate it with python -m "
+        "jtroac.evaluate; it cannot be resumed)")
+    assert what_is_kept(mngr, checkpoint_buffer=True) == "the last good checkpoint (after epoch 1) is kept"
+    assert what_is_kept(None, checkpoint_buffer=True) == "no checkpoint was saved"
 
 
 class NanObservationPendulum(Pendulum):

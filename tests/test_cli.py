@@ -80,6 +80,18 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
         (["--K", "1001"], "--K must be at most 1000"),
         (["--steps", "4294967600", "--epoch-steps", "4294967600"], "--steps must be below 2**31"),
         (["--out", ""], "--out must name a directory, got ''"),
+        # values that pass as given, but not as the device holds them (float32)
+        (["--alpha", "0.99999999"], "--alpha must be in (0, 1) (the backtracking coefficient), got 0.99999999, "
+                                    "which float32 (the device's precision) holds as 1"),
+        (["--lr", "1e-46"], "--lr must be a finite number > 0, got 1e-46, which float32 (the device's precision) "
+                            "holds as 0"),
+        (["--tau", "1e-40"], "holds as 0"),  # a subnormal, which GPUs flush to zero
+        (["--delta", "1e39"], "--delta must be a finite number >= 0 (0 is SAC's exploration), got 1e+39, which "
+                              "float32 (the device's precision) holds as inf"),
+        (["--steps", "-5"], "--steps must be > 0, got -5"),
+        (["--episode-length", "3000000000"], "--episode-length must be below 2**31 (the trainer counts in int32)"),
+        (["--buffer-size", "3000000000"], "--buffer-size must be below 2**31"),
+        (["--batch-size", "2147483648"], "--batch-size must be below 2**31"),
     ],
 )
 def test_bad_options_give_one_line_errors(options, fragment, capsys, tmp_path):
@@ -224,3 +236,32 @@ def test_every_training_command_of_the_readme_is_a_valid_run():
     assert repeats
     for command in repeats:
         assert repeat.main(["--check", *shlex.split(command, comments=True)]) == 0, command
+
+
+def test_an_option_given_twice_is_read_as_tyro_reads_it_the_last_one():
+    assert cli._given(["--resume", "a", "--steps", "5", "--resume=b"], "--resume") == "b"
+    assert cli._given(["--resume=a", "--resume", "b"], "--resume") == "b"
+    assert cli._given(["--steps", "5"], "--resume") is None
+
+
+def test_several_hosts_need_one_out_directory(monkeypatch, capsys, tmp_path):
+    monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "localhost:1234")
+    monkeypatch.setenv("JAX_NUM_PROCESSES", "2")
+    assert main(["--env", "pendulum", "--steps", "300", "--epoch-steps", "150", "--warmup", "100"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("error: --out is needed when several hosts run (JAX_COORDINATOR_ADDRESS and JAX_NUM_PROCESSES "
+                   "are set): give every host the same directory, on a filesystem they share")
+    assert cli.check_out_for_hosts(cli.parse(["--out", str(tmp_path / "r")])) is None
+
+
+def test_only_the_first_of_several_hosts_writes_the_run_files(monkeypatch, tmp_path):
+    from jtroac import train as train_module
+    from jtroac.config import Config, preset
+
+    monkeypatch.setattr(train_module, "writes_run_files", lambda: False)  # as on a host other than the first
+    config = Config(env="pendulum", total_steps=100, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
+                    episode_length=20, epoch_steps=100, eval_episodes=2)
+    run_dir = tmp_path / "r"
+    rows = train_module.train(config, [cli.Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=str(run_dir),
+                              log=lambda line: None)
+    assert len(rows) == 1 and not run_dir.exists()
