@@ -66,15 +66,19 @@ def epochs_done(run_dir: str) -> int:
     return progress(run_dir)[0]
 
 
-def parse_env(env: str, args):
-    """One environment's trainer options, validated: (run dir, parsed options, config, agents)."""
+def parse_env(env: str, args, done: int | None = None):
+    """One environment's trainer options, validated: (run dir, parsed options, config, agents).
+    `done`: the epochs its run directory holds, where the caller has read them already."""
     run_dir = os.path.join(args.out, env)
     argv = run_args(env, args) + ["--out", run_dir]
-    if epochs_done(run_dir) and not cli.options_among(args.extra, {"--buffer-size"}):
+    if done is None:
+        done = epochs_done(run_dir)
+    if done and not cli.options_among(args.extra, {"--buffer-size"}):
         # The buffer's default follows --steps: a run lengthened keeps its own, as `jtroac.train --resume` does.
         argv += ["--buffer-size", str(cli.saved_run(run_dir)["config"]["buffer_size"])]
     parsed = cli.parse(argv)
-    cli.check_time_limit(args.time_limit, parsed.checkpoint_buffer)  # the time limit is this script's, not the run's
+    # The time limit is this script's, not the run's, and a run stopped by it continues when the script runs again.
+    cli.check_time_limit(args.time_limit, parsed.checkpoint_buffer, continued="by running this script again")
     if parsed.checkpoint_every < 1:  # an invocation continues where the last one's checkpoint left off
         raise cli.UsageError(f"--checkpoint-every must be >= 1 here (runs continue from checkpoints), "
                              f"got {parsed.checkpoint_every}")
@@ -83,8 +87,8 @@ def parse_env(env: str, args):
 
 def run_env(env: str, args, deadline: float | None) -> bool:
     """Trains (or resumes) one environment; True when it has finished all its epochs."""
-    run_dir, parsed, config, agents = parse_env(env, args)
-    done, with_buffers = progress(run_dir)
+    done, with_buffers = progress(os.path.join(args.out, env))
+    run_dir, parsed, config, agents = parse_env(env, args, done)
     if done:  # a finished run counts only if it is the run asked for
         cli.check_resumable(run_dir, config, agents)
     if done >= config.num_epochs:

@@ -151,11 +151,12 @@ def time_limit_s(time_limit: float | None) -> float | None:
     return None if time_limit is None or math.isinf(time_limit) else time_limit
 
 
-def check_time_limit(time_limit: float | None, checkpoint_buffer: bool):
-    """A run stopped by its time limit is continued from its checkpoint, which needs the buffers."""
+def check_time_limit(time_limit: float | None, checkpoint_buffer: bool, continued: str = "with --resume"):
+    """A run stopped by its time limit is continued from its checkpoint, which needs the buffers.
+    `continued` says how the caller's runs are continued."""
     _check(
         time_limit_s(time_limit) is None or checkpoint_buffer,
-        "--time-limit stops a run to be continued with --resume, which needs the replay buffers in the "
+        f"--time-limit stops a run to be continued {continued}, which needs the replay buffers in the "
         "checkpoint: drop --no-checkpoint-buffer",
     )
 

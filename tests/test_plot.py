@@ -87,7 +87,7 @@ def test_plot_refuses_a_damaged_run_or_a_file_as_out_in_one_line(run_dir, tmp_pa
     assert not (tmp_path / "f").exists()
 
 
-def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
+def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path, monkeypatch):
     common = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--seeds", "2", "--num-envs", "1",
               "--out", str(tmp_path / "runs"), "--results", str(tmp_path / "docs" / "results.md"), *TINY]
     assert reproduce.main(common + ["--time-limit", "0.001"]) == 3  # stops after its first epoch
@@ -100,6 +100,12 @@ def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path):
     assert "the paper's 1,500,000 env steps per agent would take" in results
     assert os.path.exists(tmp_path / "docs" / "figures" / "actions-pendulum.png")
     assert reproduce.main(common) == 0  # a finished environment is skipped, the table rewritten
+    reads = []  # deciding that it is finished reads its checkpoints once
+    read = reproduce.latest_checkpoint
+    monkeypatch.setattr(reproduce, "latest_checkpoint", lambda run_dir: reads.append(run_dir) or read(run_dir))
+    assert reproduce.run_env("pendulum", reproduce.parse_args(common), None)
+    assert reads == [str(tmp_path / "runs" / "pendulum")]
+    monkeypatch.undo()
     # a longer --steps continues it and keeps its replay capacity (whose default follows --steps)
     longer = [("800" if arg == "600" else arg) for arg in common]
     assert reproduce.main(longer) == 0
@@ -153,8 +159,8 @@ def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, cap
     for extra in (["--check"], []):
         assert reproduce.main(argv + extra) == 2
         err = capsys.readouterr().err.strip()
-        assert err == ("error: pendulum: --time-limit stops a run to be continued with --resume, which needs the "
-                       "replay buffers in the checkpoint: drop --no-checkpoint-buffer")
+        assert err == ("error: pendulum: --time-limit stops a run to be continued by running this script again, "
+                       "which needs the replay buffers in the checkpoint: drop --no-checkpoint-buffer")
     assert not os.path.exists(tmp_path / "pendulum")
     # inf, like no --time-limit, never stops a run, so nothing needs the buffers
     argv[argv.index("60")] = "inf"
