@@ -48,8 +48,9 @@ def differences(first: str, second: str) -> dict:
     they differ: `first_difference` (epoch, agent, column and both values), `columns` and
     `histograms` (names)."""
     a, b = learning_metrics(first), learning_metrics(second)
-    if list(a.columns) != list(b.columns) or len(a) != len(b):
-        raise ValueError(f"{first} and {second} are not runs of one config: their metrics.csv differ in shape")
+    if list(a.columns) != list(b.columns) or len(a) != len(b):  # a finding too, if one the comparison cannot locate
+        return {"same": False, "rows": [len(a), len(b)], "first_difference": None,
+                "columns": sorted(set(a.columns) ^ set(b.columns)), "histograms": []}
     unequal = pd.DataFrame({c: ~((a[c] == b[c]) | (a[c].isna() & b[c].isna())) for c in a.columns})
     columns = [c for c in a.columns if unequal[c].any()]
     first_difference = None
@@ -69,11 +70,13 @@ def summary(result: dict) -> str:
     if result["same"]:
         return f"identical: {result['rows']} rows of metrics.csv (all but the timings) and every histogram"
     lines = ["differ:"]
+    if isinstance(result.get("rows"), list):
+        lines.append(f"  metrics.csv holds {result['rows'][0]} rows in one run, {result['rows'][1]} in the other")
     if result.get("failed"):
         lines.append(f"  only {result['failed']} failed (exit codes {result['returncodes']})")
     if result.get("first_difference"):
         d = result["first_difference"]
-        lines.append(f"  first at epoch {d['epoch']}, agent {d['agent']}, {d['column']}: "
+        lines.append(f"  first at epoch {d['epoch'] + 1} (metrics.csv epoch {d['epoch']}), agent {d['agent']}, {d['column']}: "
                      f"{d['values'][0]!r} against {d['values'][1]!r}")
         lines.append(f"  columns: {', '.join(result['columns'])}")
     if result.get("histograms"):
@@ -87,13 +90,18 @@ def main(argv=None) -> int:
     parser.add_argument("--deterministic-ops", action="store_true", help=f"add {DETERMINISTIC_OPS} to XLA_FLAGS")
     parser.add_argument("--check", action="store_true", help="only validate the trainer's options")
     parser.add_argument("train_args", nargs=argparse.REMAINDER, help="-- then the options of jtroac.train")
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:
+        parser.error(f"unrecognized arguments: {' '.join(unknown)} (the trainer's options go after --)")
     train_args = args.train_args[1:] if args.train_args[:1] == ["--"] else args.train_args
     if cli.options_among(train_args, ("--out", "--resume")):
         parser.error("the trainer's --out and --resume are this script's to set")
     try:
         parsed = cli.parse(train_args + ["--out", os.path.join(args.out, "run-1")])
         cli.config(parsed), cli.agents(parsed)
+        if cli.time_limit_s(parsed.time_limit) is not None:
+            raise cli.UsageError("--time-limit stops each run after the epoch that ends past it, so two runs "
+                                 "would stop at different epochs: repeat.py compares whole runs; drop it")
         cli.check_not_a_file(args.out)
     except cli.UsageError as error:
         print(f"error: {error}", file=sys.stderr)

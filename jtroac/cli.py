@@ -337,6 +337,8 @@ def saved_run(run_dir: str, option: str = "--resume") -> dict:
     if not isinstance(run, dict) or not {"args", "config", "agents"} <= run.keys():
         raise UsageError(f"{option} {run_dir}: config.json was not written by python -m jtroac.train "
                          "(it lacks the options the run was started with)")
+    if not isinstance(run["agents"], list) or not run["agents"]:
+        raise UsageError(f"{option} {run_dir}: config.json lists no agents")
     return run
 
 

@@ -43,8 +43,8 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
         raise cli.UsageError(f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
     config, agents = config_of(saved)
     if episodes is not None:
-        if episodes < 1:
-            raise cli.UsageError(f"--episodes must be >= 1, got {episodes}")
+        if not 1 <= episodes < 2**31:
+            raise cli.UsageError(f"--episodes must be >= 1 and below 2**31 (counted in int32), got {episodes}")
         config = dataclasses.replace(config, eval_episodes=episodes)
     if physics is not None:
         cli.check_physics(physics, config.env)
@@ -52,7 +52,8 @@ def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physi
     mngr = checkpoint.manager(run_dir, read_only=True)
     step = checkpoint.latest(mngr)
     if step is None:
-        raise FileNotFoundError(f"{run_dir}: no checkpoint in {checkpoint_dir(run_dir)}")
+        raise FileNotFoundError(f"RUN_DIR {run_dir}: no checkpoint in {checkpoint_dir(run_dir)} (the run saved none: "
+                                "it was trained with --checkpoint-every 0, or stopped before its first)")
     trainer = make_train(config)
     _, hparams = stack_agents(agents)
     states = jax.eval_shape(jax.vmap(trainer.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)

@@ -31,8 +31,15 @@ from jtroac.paths import file_in_the_way  # noqa: E402
 COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
 SHADES = {"sac": "Blues", "oac": "Oranges", "troac": "Greens"}  # for several grid points of one algorithm
 LINE_STYLES = ("-", "--", ":", "-.")
-# What a run directory holds once its first epoch is logged, and the figures read.
+# What a run directory holds once its first epoch is logged, and the figures read of each.
 RUN_FILES = ("config.json", "metrics.csv", "histograms.npz")
+METRIC_COLUMNS = ("epoch", "agent", "algo", "env_steps", "eval_return", "discontinuity_cost", "fallback_fraction")
+HISTOGRAMS = ("agents", "algos", "bin_edges", "action_histogram", "j_histogram")
+
+
+class RunFilesError(ValueError):
+    """Run files that can be read but hold not what the figures need (a run of another tool, or
+    one that has logged no epoch yet)."""
 
 
 @dataclasses.dataclass
@@ -40,12 +47,16 @@ class Run:
     env: str
     metrics: pd.DataFrame
     histograms: dict
-    k_max: int
 
 
 def read_metrics(run_dir: str) -> pd.DataFrame:
     """metrics.csv, with each agent's group (its name without the seed) as a column."""
     metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))
+    missing = [c for c in METRIC_COLUMNS if c not in metrics.columns]
+    if missing:
+        raise RunFilesError(f"its metrics.csv lacks the column{'s' * (len(missing) > 1)} {', '.join(missing)}")
+    if metrics.empty:
+        raise RunFilesError("its metrics.csv logs no epoch yet")
     metrics["group"] = metrics["agent"].map(group_of)
     return metrics
 
@@ -53,10 +64,16 @@ def read_metrics(run_dir: str) -> pd.DataFrame:
 def load_run(run_dir: str) -> Run:
     with open(os.path.join(run_dir, "config.json")) as f:
         manifest = json.load(f)
+    config = manifest.get("config") if isinstance(manifest, dict) else None
+    if not isinstance(config, dict) or not isinstance(config.get("env"), str):
+        raise RunFilesError("its config.json names no environment: it was not written by python -m jtroac.train")
     metrics = read_metrics(run_dir)
     with np.load(os.path.join(run_dir, "histograms.npz")) as h:
+        missing = [k for k in HISTOGRAMS if k not in h.files]
+        if missing:
+            raise RunFilesError(f"its histograms.npz lacks {', '.join(missing)}")
         histograms = {k: h[k] for k in h.files}
-    return Run(manifest["config"]["env"], metrics, histograms, manifest["config"]["k_max"])
+    return Run(config["env"], metrics, histograms)
 
 
 def group_of(agent: str) -> str:
@@ -89,9 +106,12 @@ def by_env(runs: list[Run]) -> dict[str, list[Run]]:
 
 
 def curves(runs: list[Run], column: str) -> dict[str, pd.DataFrame]:
-    """{group: table of env_steps x seed} for one metric, over all runs of an environment."""
-    frame = pd.concat([r.metrics for r in runs])
-    return {g: d.pivot_table(index="env_steps", columns="agent", values=column) for g, d in frame.groupby("group")}
+    """{group: table of env_steps x (run, agent)} for one metric, over all runs of an environment.
+    Each run's agents are columns of their own, also where two runs share an agent's name (two
+    leases that both began at --seed 0): averaged into one, their spread would not show."""
+    frame = pd.concat([r.metrics.assign(run=i) for i, r in enumerate(runs)])
+    return {g: d.pivot_table(index="env_steps", columns=["run", "agent"], values=column)
+            for g, d in frame.groupby("group")}
 
 
 def band_plot(ax, runs, column, ylabel):
@@ -169,15 +189,16 @@ def plot_line_search(env: str, runs: list[Run], out: str) -> str | None:
                     size = max(len(previous), len(total))
                     previous, total = np.pad(previous, (0, size - len(previous))), np.pad(total, (0, size - len(total)))
                 j_counts[group_of(str(agent))] = previous + total
+    style = styles(j_counts)
     for group, total in j_counts.items():
-        left.bar(np.arange(len(total)), total / max(total.sum(), 1), alpha=0.6, label=group)
-    left.set_xlabel("accepted backtracking index j (last bins: fallbacks)")
+        left.bar(np.arange(len(total)), total / max(total.sum(), 1), alpha=0.6, label=group,
+                 color=style[group]["color"])
+    left.set_xlabel("accepted backtracking index j (j = K + 1: the fallback to the target mean)")
     left.set_ylabel("fraction of exploration steps")
     left.legend()
-    frame = pd.concat([r.metrics[r.metrics["algo"] == "troac"] for r in troac])
-    for group, d in frame.groupby("group"):
-        table = d.pivot_table(index="env_steps", columns="agent", values="fallback_fraction")
-        right.plot(table.index, table.mean(axis=1), label=group)
+    for group, table in curves(troac, "fallback_fraction").items():
+        if group in j_counts:  # TROAC's groups: SAC's and OAC's agents never search
+            right.plot(table.index, table.mean(axis=1), label=group, **style[group])
     right.set_xlabel("environment steps")
     right.set_ylabel("fallback fraction")
     right.legend()
@@ -237,6 +258,9 @@ def main(argv=None) -> int:
             return 2
         try:
             runs.append(load_run(d))
+        except RunFilesError as error:
+            print(f"error: {d}: {error}", file=sys.stderr)
+            return 2
         except (OSError, ValueError, KeyError) as error:  # a damaged file: JSON, CSV or npz
             print(f"error: {d}: its run files cannot be read ({type(error).__name__}: {error})", file=sys.stderr)
             return 2

@@ -220,7 +220,8 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
         (["--physics", "slow"], "--physics must be one of brax, fast, got 'slow'"),
         (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: only --physics brax "
                                 "applies to it"),
-        (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["--episodes", "0"], "--episodes must be >= 1 and below 2**31 (counted in int32), got 0"),
+        (["--episodes", str(2**31)], f"--episodes must be >= 1 and below 2**31 (counted in int32), got {2**31}"),
         (["--seed", str(2**64)], f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {2**64}"),
     ]:
         assert evaluate_main([str(small_run), *options]) == 2
@@ -237,7 +238,8 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
 
 @pytest.mark.parametrize("content, reason", [(None, "not a run directory (no config.json)"),
                                              ("{bad", "config.json cannot be read"),
-                                             ("[1]", "config.json was not written by python -m jtroac.train")])
+                                             ("[1]", "config.json was not written by python -m jtroac.train"),
+                                             ('{"args": {}, "config": {}, "agents": []}', "config.json lists no agents")])
 def test_evaluate_refuses_a_missing_or_unreadable_config_json_in_one_line(tmp_path, capsys, content, reason):
     from jtroac.evaluate import main as evaluate_main
 

@@ -152,6 +152,12 @@ def test_a_finished_run_without_checkpoints_is_neither_overwritten_nor_resumed(r
     assert capsys.readouterr().err.strip() == (
         f"error: --resume {run_without_checkpoints}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
         "or stopped before its first), so it cannot continue")
+    from jtroac.evaluate import main as evaluate_main
+
+    assert evaluate_main([str(run_without_checkpoints)]) == 2  # nor evaluated, with the same reason
+    assert capsys.readouterr().err.strip() == (
+        f"error: RUN_DIR {run_without_checkpoints}: no checkpoint in {run_without_checkpoints / 'checkpoints'} (the "
+        "run saved none: it was trained with --checkpoint-every 0, or stopped before its first)")
     assert (run_without_checkpoints / "metrics.csv").read_text() == before
     assert not (run_without_checkpoints / "checkpoints").exists()
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from jtroac import checkpoint
-from jtroac.plot import action_density, group_of, load_run, main as plot_main, styles
+from jtroac.plot import action_density, curves, group_of, load_run, main as plot_main, styles
 from jtroac.train import Diverged, main as train_main
 
 import reproduce  # experiments/ is on the path: conftest.py
@@ -85,6 +85,40 @@ def test_plot_refuses_a_damaged_run_or_a_file_as_out_in_one_line(run_dir, tmp_pa
         assert plot_main([str(run_dir), "--out", str(out)]) == 2
         assert capsys.readouterr().err.strip() == f"error: --out {out}: {file} is a file, not a directory for the figures"
     assert not (tmp_path / "f").exists()
+
+
+def test_plot_refuses_run_files_that_hold_not_what_the_figures_need(run_dir, tmp_path, capsys):
+    header = (run_dir / "metrics.csv").read_text().splitlines()[0]
+    without_returns = pd.read_csv(run_dir / "metrics.csv").drop(columns=["eval_return"])
+    histograms = dict(np.load(run_dir / "histograms.npz"))
+    del histograms["bin_edges"]
+    for name, damage, message in [
+        ("config.json", lambda path: path.write_text("[]"),
+         "its config.json names no environment: it was not written by python -m jtroac.train"),
+        ("metrics.csv", lambda path: path.write_text(header + "\n"), "its metrics.csv logs no epoch yet"),
+        ("metrics.csv", lambda path: without_returns.to_csv(path, index=False),
+         "its metrics.csv lacks the column eval_return"),
+        ("histograms.npz", lambda path: np.savez(path, **histograms), "its histograms.npz lacks bin_edges"),
+    ]:
+        damaged = shutil.copytree(run_dir, tmp_path / "damaged", dirs_exist_ok=True)
+        damage(damaged / name)
+        # the undamaged run first: nothing is drawn until every run has been read
+        assert plot_main([str(run_dir), str(damaged), "--out", str(tmp_path / "f")]) == 2
+        assert capsys.readouterr().err.strip() == f"error: {damaged}: {message}"
+        shutil.copy(run_dir / name, damaged / name)
+    assert not (tmp_path / "f").exists()
+
+
+def test_agents_of_the_same_name_in_two_runs_are_curves_of_their_own(run_dir, tmp_path):
+    # two leases that both began at --seed 0: their spread must show, not be averaged away
+    higher = shutil.copytree(run_dir, tmp_path / "higher")
+    metrics = pd.read_csv(higher / "metrics.csv")
+    metrics["eval_return"] += 200.0
+    metrics.to_csv(higher / "metrics.csv", index=False)
+    table = curves([load_run(str(run_dir)), load_run(str(higher))], "eval_return")["sac"]
+    assert table.shape[1] == 2 * 2  # 2 runs x 2 seeds
+    by_run = table.T.groupby(level="run").mean().T
+    np.testing.assert_allclose(by_run[1] - by_run[0], 200.0)
 
 
 def test_reproduce_resumes_across_invocations_and_writes_the_table(tmp_path, monkeypatch):

@@ -51,7 +51,17 @@ def test_the_first_difference_is_found_and_every_differing_column_and_histogram_
     first = result["first_difference"]
     assert (first["epoch"], first["agent"], first["column"]) == (0, metrics.loc[1, "agent"], "entropy")
     assert first["values"][1] - first["values"][0] == pytest.approx(1e-6)
-    assert "first at epoch 0" in repeat.summary(result) and "only_here" in repeat.summary(result)
+    # the console's epochs count from 1, metrics.csv's from 0: the summary says both
+    assert "first at epoch 1 (metrics.csv epoch 0)" in repeat.summary(result) and "only_here" in repeat.summary(result)
+
+
+def test_runs_that_logged_different_numbers_of_rows_differ(repeated, tmp_path):
+    cut = copy_of(repeated / "run-2", tmp_path)
+    metrics = pd.read_csv(cut / "metrics.csv")
+    metrics[metrics["epoch"] == 0].to_csv(cut / "metrics.csv", index=False)
+    result = repeat.differences(str(repeated / "run-1"), str(cut))
+    assert not result["same"] and result["rows"] == [4, 2]
+    assert "metrics.csv holds 4 rows in one run, 2 in the other" in repeat.summary(result)
 
 
 def test_timings_are_not_compared_and_a_nan_in_both_runs_agrees(repeated, tmp_path):
@@ -122,6 +132,16 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
         with pytest.raises(SystemExit):
             repeat.main(["--out", str(tmp_path), "--", *TINY, *own])
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY]) == 0
+    capsys.readouterr()
+    # a time limit would stop the two runs at different epochs; inf is no limit
+    assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--time-limit", "60"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "error: --time-limit stops each run after the epoch that ends past it, so two runs would stop at "
+        "different epochs: repeat.py compares whole runs; drop it")
+    assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--time-limit", "inf"]) == 0
+    with pytest.raises(SystemExit):  # the trainer's options before --
+        repeat.main(["--out", str(tmp_path), "--check", "--algo", "sac"])
+    assert "(the trainer's options go after --)" in capsys.readouterr().err
     (tmp_path / "file").write_text("")
     capsys.readouterr()
     assert repeat.main(["--out", str(tmp_path / "file"), "--check", "--", *TINY]) == 2
