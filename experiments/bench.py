@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jtroac.config import ALGOS
 from jtroac.envs import ENVS, MJX_ENVS
 
 # Brax's hopper settings (brax/training/agents/sac README and its published config).
@@ -487,6 +488,14 @@ XLA_REGIMES = ("paper", "sweep", "brax")  # part xla: 1 agent at 1 env, 15 agent
 MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no pendulum
 
 
+def write_whole(path: str, text: str):
+    """Writes `path` through a temporary file renamed into place: a stage stopped at its limit
+    mid-write keeps the records written before, not a file cut short."""
+    with open(path + ".tmp", "w") as f:
+        f.write(text)
+    os.replace(path + ".tmp", path)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {', '.join(PARTS)}")
@@ -505,6 +514,7 @@ def main(argv=None):
                         help=f"comma-separated, of {', '.join(XLA_REGIMES)}: the runs part xla times under each "
                              "XLA setting (fewer for a short lease)")
     parser.add_argument("--out", default="bench-out")
+    parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid): before a lease")
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
     unknown = sorted(set(parts) - set(PARTS))
@@ -523,10 +533,16 @@ def main(argv=None):
 
     profile_regimes = regimes_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
     xla_regimes = regimes_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
+    algos = args.algos.split(",")
+    unknown = sorted(set(algos) - set(ALGOS))
+    if unknown:  # before the Brax run that comes first, not after it
+        parser.error(f"--algos: unknown {', '.join(unknown)}; choose from {', '.join(ALGOS)}")
+    if args.check:
+        return 0
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
-    algos = sorted(args.algos.split(","), key=lambda a: a != "sac")  # SAC first: the others' baseline
+    algos = sorted(algos, key=lambda a: a != "sac")  # SAC first: the others' baseline
     brax_paper = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
                       reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
     paper = dict(jtroac_settings(brax_paper), epochs=2)
@@ -538,10 +554,8 @@ def main(argv=None):
         result["ratios"] = {name: result["env_steps_per_s"] / baselines[name] for name in vs if name in baselines}
         results.append(result)
         print(json.dumps(result), flush=True)
-        with open(os.path.join(args.out, "bench.json"), "w") as f:
-            json.dump(results, f, indent=2)
-        with open(os.path.join(args.out, "bench.md"), "w") as f:
-            f.write(markdown(results) + "\n")
+        write_whole(os.path.join(args.out, "bench.json"), json.dumps(results, indent=2))
+        write_whole(os.path.join(args.out, "bench.md"), markdown(results) + "\n")
         return result
 
     def baseline(name, result, *vs):

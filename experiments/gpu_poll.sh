@@ -16,8 +16,14 @@ first_mark=$(mktemp)
 trap 'rm -f "$first_mark"' EXIT
 touch -d @0 "$first_mark"
 # session.pid lives as long as the session (a session started just now writes it within a second;
-# JTROAC_POLL_START_WAIT seconds, 10 unless set, are allowed for it); session.log stays after it
-for _ in $(seq "${JTROAC_POLL_START_WAIT:-10}"); do [ -e "$out/session.pid" ] && break; sleep 1; done
+# JTROAC_POLL_START_WAIT seconds, 10 unless set, are allowed for it); session.log stays after it,
+# so a session that has ended is polled after 2 s (a new one in an old directory has written its
+# pid by then)
+for waited in $(seq 0 "${JTROAC_POLL_START_WAIT:-10}"); do
+  [ -e "$out/session.pid" ] && break
+  [ -e "$out/session.log" ] && [ "$waited" -ge 2 ] && break
+  sleep 1
+done
 [ -e "$out/session.pid" ] || [ -e "$out/session.log" ] || { echo "no session in $out: start experiments/gpu_session.sh first"; exit 2; }
 since=$first_mark
 [ -e "$out/.last-poll" ] && since=$out/.last-poll
@@ -45,6 +51,9 @@ for log in $( (find "$out" -maxdepth 1 -name '*.log' ! -name session.log -newer 
   tail -n 4 "$log"
 done
 mv "$mark" "$out/.last-poll"
-# a live directory: a log growing while it is read is expected, not an error
-tar czf "$tarball" --warning=no-file-changed --exclude=checkpoints --exclude=jax-cache --exclude='trace-*' \
-  -C "$(dirname "$out")" "$(basename "$out")"
+# a live directory: a log growing, or a temporary file renamed away, while it is read is expected,
+# not an error (tar's exit 1: some files differed; the tarball is whole)
+tar czf "$tarball" --warning=no-file-changed --warning=no-file-removed --exclude=checkpoints --exclude=jax-cache \
+  --exclude='trace-*' -C "$(dirname "$out")" "$(basename "$out")"
+rc=$?
+[ $rc -le 1 ] || exit $rc

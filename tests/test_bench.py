@@ -187,6 +187,7 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
     (["--env", "cartpole"], "argument --env: invalid choice: 'cartpole'"),
     (["--xla-regimes", "paper,fast"], "--xla-regimes: unknown fast; choose from paper, sweep, brax"),
     (["--profile-regimes", ","], "--profile-regimes: unknown none given; choose from paper, brax"),
+    (["--algos", "sac,toac"], "--algos: unknown toac; choose from sac, oac, troac"),
 ])
 def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
     import bench
@@ -195,3 +196,6 @@ def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, 
         bench.main([*options, "--out", str(tmp_path / "b")])
     assert stopped.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
+    with pytest.raises(SystemExit):  # --check refuses them too: it validates before a lease
+        bench.main([*options, "--out", str(tmp_path / "b"), "--check"])
+    assert bench.main(["--out", str(tmp_path / "b"), "--check"]) == 0 and not (tmp_path / "b").exists()

@@ -10,7 +10,6 @@ import time
 import bench  # experiments/ is on the path: conftest.py
 import repeat
 import reproduce
-from jtroac.cli import ALGOS
 
 SCRIPT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "gpu_session.sh")
 
@@ -58,7 +57,8 @@ def recorded_commands(tmp_path) -> tuple[list[list[str]], str]:
 
 def test_every_stage_runs_once_in_order_and_its_command_validates(tmp_path, capsys):
     commands, log = recorded_commands(tmp_path)
-    stages = re.search(r'^stages="([^"]*)"', open(SCRIPT).read(), re.M).group(1).split()
+    stages = re.findall(r"^stage (\S+) ", open(SCRIPT).read(), re.M)
+    assert stages[:4] == ["bench-paper", "reproduce-hopper-256", "bench-xla", "bench-more"]  # the next lease's plan
     assert re.findall(r"^== \S+ (\S+): exit 0", log, re.M) == stages
     assert len(commands) == len(stages)
     for command in commands:
@@ -69,12 +69,48 @@ def test_every_stage_runs_once_in_order_and_its_command_validates(tmp_path, caps
             assert repeat.main(["--check", *args]) == 0, " ".join(command)
         else:
             assert script == "experiments/bench.py"
-            values = dict(zip(args[::2], args[1::2]))
-            assert set(values["--parts"].split(",")) <= set(bench.PARTS), " ".join(command)
-            assert set(values.get("--algos", "sac").split(",")) <= set(ALGOS), " ".join(command)
-            assert set(values.get("--profile-regimes", "paper").split(",")) <= set(bench.PROFILE_REGIMES)
-            assert set(values.get("--xla-regimes", "paper").split(",")) <= set(bench.XLA_REGIMES)
+            assert bench.main(args + ["--check"]) == 0, " ".join(command)
     assert "error" not in capsys.readouterr().err
+
+
+def test_stages_named_run_in_the_order_given(tmp_path):
+    env = fake_bin(tmp_path, "exit 0")
+    result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu"), "bench-ceiling", "reproduce-hopper-256",
+                             "bench-paper"], env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout
+    assert re.findall(r"^== \S+ (\S+): exit 0", result.stdout, re.M) == ["bench-ceiling", "reproduce-hopper-256",
+                                                                        "bench-paper"]
+
+
+def test_a_second_session_in_the_same_directory_is_refused_while_the_first_runs(tmp_path):
+    env = fake_bin(tmp_path, 'case "$1" in -c) exit 0;; esac; sleep 60')
+    out = tmp_path / "gpu"
+    first = subprocess.Popen(["bash", SCRIPT, str(out), "bench-ceiling"], env=env, stdout=subprocess.DEVNULL,
+                             start_new_session=True)
+    try:
+        assert wait_until(lambda: (out / "bench-ceiling.log").exists())  # its stage runs
+        second = subprocess.run(["bash", SCRIPT, str(out), "bench-paper"], env=env, capture_output=True, text=True)
+        assert second.returncode == 3
+        assert second.stdout.strip() == (f"a session already runs in {out} (pid {first.pid}): poll it with "
+                                         f"experiments/gpu_poll.sh, or stop it with kill {first.pid}")
+        assert (out / "session.pid").read_text().strip() == str(first.pid)  # the first's, kept
+        assert not (out / "bench-paper.log").exists()
+    finally:
+        os.killpg(first.pid, 15)
+        first.wait(timeout=30)
+    # a session.pid left by one that was killed (-9) names no session: the next starts
+    (out / "session.pid").write_text(str(first.pid))
+    (tmp_path / "ok").mkdir()
+    assert subprocess.run(["bash", SCRIPT, str(out), "bench-paper"], env=fake_bin(tmp_path / "ok", "exit 0"),
+                          capture_output=True).returncode == 0
+
+
+def test_a_session_that_finds_no_gpu_stops_at_once(tmp_path):
+    env = fake_bin(tmp_path, 'case "$1" in -c) echo "0.11.2 [CpuDevice(id=0)]"; exit 3;; esac')
+    result = subprocess.run(["bash", SCRIPT, str(tmp_path / "gpu")], env=env, capture_output=True, text=True)
+    assert result.returncode == 2
+    assert f"jax finds no GPU (see {tmp_path / 'gpu' / 'device.txt'})" in result.stdout
+    assert not list((tmp_path / "gpu").glob("*.rc"))  # no stage ran
 
 
 def test_a_stage_that_does_not_exist_is_refused(tmp_path):
@@ -175,12 +211,15 @@ def test_the_session_puts_the_repository_and_the_wheels_on_the_path_itself(tmp_p
 
 
 def test_a_poll_of_a_finished_session_returns_at_once_and_a_missing_one_is_named(tmp_path, monkeypatch):
-    monkeypatch.setenv("JTROAC_POLL_START_WAIT", "1")  # the poll waits this long for a session to start
+    # a poll waits this long for a session's pid; the subprocess limit fails a poll of a finished
+    # session (its log is there, its pid gone) that waits for it
+    monkeypatch.setenv("JTROAC_POLL_START_WAIT", "600")
     env = fake_bin(tmp_path, "exit 0")
     out = tmp_path / "gpu"
     subprocess.run(["bash", SCRIPT, str(out), "bench-ceiling"], env=env, check=True, capture_output=True)
     finished = poll(out, tmp_path / "gpu.tgz", timeout=60)
     assert "== poll: the session is not running" in finished.stdout and "bench-ceiling: exit 0" in finished.stdout
+    monkeypatch.setenv("JTROAC_POLL_START_WAIT", "1")
     missing = poll(tmp_path / "none", tmp_path / "x.tgz", seconds=1, timeout=60)
     assert missing.returncode == 2 and "no session in" in missing.stdout
 
