@@ -6,7 +6,8 @@
 #     .whl/*.whl || exit; rm -rf /tmp/repo; mkdir /tmp/repo; cp -r jtroac experiments /tmp/repo/;
 #   setsid nohup bash /tmp/repo/experiments/gpu_session.sh /tmp/gpu \
 #     > /dev/null 2>&1 < /dev/null & bash /tmp/repo/experiments/gpu_poll.sh /tmp/gpu 480 $OUT/gpu.tgz
-# (480 s: the install can take a minute, and a call cut off at its 600 s limit returns nothing)
+# (480 s: the install can take a minute, and a call cut off at its 600 s limit before the poll
+# packs the tarball brings back no results)
 # then calls of `bash /tmp/repo/experiments/gpu_poll.sh /tmp/gpu N $OUT/gpu.tgz` at once after each
 # other (the machine goes back after 30 s idle), N sized to the device time left, so that the
 # last one ends before it runs out. A poll returns early when a stage ends or the session does, so
