@@ -57,7 +57,9 @@ class Critic(nn.Module):
 
 
 def tanh_gaussian_sample(key, mu, std):
-    """A reparameterised sample tanh(mu + std * eps) and its log-density (rlkit's TanhNormal)."""
+    """A reparameterised sample tanh(mu + std * eps) and its log-density (rlkit's TanhNormal),
+    with the exact log-Jacobian where rlkit computes log(1 - tanh^2 + 1e-6): that one stops at
+    about 13.8 nats per dimension once tanh saturates, the bang-bang regime (README, item 6)."""
     eps = jax.random.normal(key, mu.shape, mu.dtype)
     pre_tanh = mu + std * eps
     log_prob = jnp.sum(-0.5 * eps**2 - jnp.log(std) - 0.5 * jnp.log(2 * jnp.pi), axis=-1)

@@ -331,3 +331,16 @@ def test_temperature_rises_when_entropy_is_below_target(nets):
     new, losses = update(nets, learner, make_batch(jax.random.PRNGKey(20)), jax.random.PRNGKey(21), hp)
     assert float(losses.entropy) < -ACT
     assert float(new.log_temperature) > 0.0
+
+
+def test_the_actor_clamps_its_log_std_to_the_official_range():
+    # Weights scaled up until the raw log-std head reaches far past both bounds, on some inputs
+    # each way: the std is then exp(-20) or exp(2) exactly, as rlkit's clamp makes it.
+    actor = networks.Actor(HIDDEN, ACT)
+    params = actor.init(jax.random.PRNGKey(0), jnp.zeros((OBS,)))
+    loud = jax.tree_util.tree_map(lambda p: 40.0 * p, params)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (256, OBS))
+    _, std = jax.jit(actor.apply)(loud, obs)
+    log_std = np.log(np.asarray(std, np.float64))
+    assert log_std.min() == pytest.approx(networks.LOG_STD_MIN) and log_std.max() == pytest.approx(networks.LOG_STD_MAX)
+    assert networks.LOG_STD_MIN == -20.0 and networks.LOG_STD_MAX == 2.0

@@ -200,6 +200,39 @@ def test_sac_oac_and_troac_learn_pendulum():
         assert value > LEARNING_THRESHOLD, f"{algo} reached only {value:.1f} on pendulum"
 
 
+class Clock(Env):
+    """Counts its steps (obs = [t]) and terminates at the third: a step count, not a policy's
+    doing, says which transitions end an episode and why."""
+
+    def reset(self, rng):
+        obs = jnp.zeros((1,))
+        return State(pipeline_state=obs, obs=obs, reward=jnp.float32(0.0), done=jnp.float32(0.0))
+
+    def step(self, state, action):
+        obs = state.obs + 1.0
+        return state.replace(pipeline_state=obs, obs=obs, done=jnp.where(obs[0] >= 3.0, 1.0, 0.0))
+
+    observation_size, action_size, backend = 1, 1, "jax"
+
+
+@pytest.mark.parametrize("episode_length, terminal_steps", [(50, {3.0}), (2, set())])
+def test_the_replay_buffer_marks_termination_as_terminal_and_a_time_limit_not(episode_length, terminal_steps):
+    # Episodes end at the third step (termination) or, with a time limit of 2, at the second
+    # (truncation, which the critic target bootstraps through: DESIGN.md).
+    config = dataclasses.replace(TINY, episode_length=episode_length)
+    trainer = make_train(config, env=Clock())
+    keys, hparams = stack_agents(agents_of(("sac", 0)))
+    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    states = jax.jit(trainer.train_steps)(states, hparams, jnp.int32(0))
+    filled = int(states.buffer.size[0])
+    assert filled == config.epoch_steps
+    stored = jax.tree_util.tree_map(lambda x: np.asarray(x[0, :filled]), states.buffer.data)
+    steps = stored.next_obs[:, 0]  # the step count after each stored transition
+    assert set(steps) == ({1.0, 2.0, 3.0} if terminal_steps else {1.0, 2.0})
+    assert set(steps[stored.terminated.astype(bool)]) == terminal_steps
+    assert stored.terminated[steps == 2.0].sum() == 0
+
+
 def test_observation_statistics_count_every_collected_observation_when_on():
     config = Config(**{**TINY.__dict__, "normalize_observations": True, "num_envs": 2})
     states, summaries = run_epochs(make_train(config), agents_of(("troac", 0)), epochs=1)
