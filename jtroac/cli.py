@@ -28,7 +28,9 @@ class UsageError(ValueError):
 
 @dataclasses.dataclass
 class Args:
-    """Train SAC, OAC or TROAC on an MJX locomotion task (or pendulum), many agents in one program."""
+    """Train SAC, OAC or TROAC on an MJX locomotion task (or pendulum), many agents in one program.
+    The options given as lists (--delta, --beta-ub, --beta-lb, --alpha, --K, --gamma, --tau, --lr,
+    --reward-scale) take comma-separated grids: --delta 5,23.53 trains each value."""
 
     algo: str = "troac"
     """sac, oac or troac; a comma-separated list trains each (e.g. sac,oac,troac)."""
@@ -37,7 +39,7 @@ class Args:
     seeds: int = 1
     """Independent agents per algorithm and grid point, vmapped in one compiled program."""
     seed: int = 0
-    """First seed; agent i uses seed + i, so an agent is the same alone or in a sweep."""
+    """First seed; agent i uses seed + i, so an agent draws the same random numbers alone or in a sweep."""
     steps: int = 1_500_000
     """Environment steps per agent, warm-up included (paper: 1.5M)."""
     out: Optional[str] = None
@@ -53,29 +55,33 @@ class Args:
     warmup: int = 10_000
     """Warm-up transitions from the unshifted policy, no gradient steps; a multiple of --num-envs, rounded up."""
     batch_size: int = 256
+    """Transitions per gradient step, sampled with replacement (paper: 256)."""
     buffer_size: Optional[int] = None
     """Replay capacity per agent (default: min(1e6, steps))."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of actor and critics."""
     eval_episodes: int = 10
+    """Episodes of the deterministic policy tanh(mu) per evaluation, one batch, after every epoch."""
     physics: str = "brax"
     """brax: the env as Brax defines it; fast: Newton, 1 iteration, 4 line-search iterations, no Euler damping."""
     delta: str = "23.5298"
-    """KL bound of the optimistic shift (Eq. 3); ignored by sac."""
+    """KL bound of the optimistic shift (Eq. 3); ignored by sac. A grid: comma-separated values."""
     beta_ub: str = "4.66"
-    """Optimism of the exploration UCB (Eq. 1); ignored by sac."""
+    """Optimism of the exploration UCB (Eq. 1); ignored by sac. A grid."""
     beta_lb: str = "-1.0"
-    """Pessimism of the critic target and actor loss; -1 is min(Q1, Q2)."""
+    """Pessimism of the critic target and actor loss; -1 is min(Q1, Q2). A grid."""
     alpha: str = "0.5"
-    """TROAC's backtracking coefficient, in (0, 1)."""
+    """TROAC's backtracking coefficient, in (0, 1). A grid."""
     K: str = "10"
-    """TROAC's maximum number of backtracking steps (K + 1 candidates), >= 0."""
+    """TROAC's maximum number of backtracking steps (K + 1 candidates), >= 0. A grid."""
     gamma: str = "0.99"
+    """Discount, in [0, 1]. A grid."""
     tau: str = "0.005"
+    """Polyak coefficient of the target critics, in (0, 1]. A grid."""
     lr: str = "3e-4"
-    """Learning rate of actor, critics and temperature."""
+    """Learning rate of actor, critics and temperature. A grid."""
     reward_scale: str = "1.0"
-    """Multiplies rewards in the critic target (Brax's hopper settings use 30)."""
+    """Multiplies rewards in the critic target (Brax's hopper settings use 30). A grid."""
     normalize_observations: bool = False
     """Feed actor and critics observations normalised by running statistics (Brax's option)."""
     resume: Optional[str] = None

@@ -19,6 +19,7 @@ import inspect
 import io
 import logging
 import os
+import signal
 import sys
 import time
 from typing import Callable, NamedTuple
@@ -548,6 +549,41 @@ def progress_line(epoch, num_epochs, env_steps, agents, summaries, timing) -> st
     return " | ".join(parts)
 
 
+@contextlib.contextmanager
+def termination_as_interrupt():
+    """SIGTERM (a job scheduler, `kill`) raises KeyboardInterrupt as Ctrl-C does, so that both end
+    the run with one line that says what is kept, not silently or with a traceback. Yields the
+    signals received."""
+    received = []
+
+    def interrupt(signum, frame):
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield received
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def what_an_interrupt_kept(run_dir: str, checkpoint_buffer: bool) -> str:
+    """The message of a run stopped by Ctrl-C or SIGTERM: its last complete checkpoint (a save cut
+    short is left as orbax's temporary directory, which a resume ignores) and how to go on."""
+    from jtroac import checkpoint
+    from jtroac.rundir import checkpoint_dir
+
+    if not os.path.isdir(checkpoint_dir(run_dir)):
+        return "no checkpoint was saved"
+    mngr = checkpoint.manager(run_dir, read_only=True)
+    try:
+        kept = what_is_kept(mngr, checkpoint_buffer)
+        resumable = checkpoint.latest(mngr) is not None and checkpoint_buffer
+    finally:
+        mngr.close()
+    return f"{kept}: continue with python -m jtroac.train --resume {run_dir}" if resumable else kept
+
+
 def main(argv=None) -> int:
     from jtroac import cli
     from jtroac.sharding import ShardingError, agent_sharding
@@ -572,17 +608,22 @@ def main(argv=None) -> int:
         return 2
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
     try:
-        train(
-            config,
-            agents,
-            run_dir=out,
-            log=lambda line: print(line, flush=True),
-            checkpoint_every=args.checkpoint_every,
-            checkpoint_buffer=args.checkpoint_buffer,
-            resume=bool(args.resume),
-            extra={"args": dataclasses.asdict(args)},
-            time_limit_s=cli.time_limit_s(args.time_limit),
-        )
+        with termination_as_interrupt() as received:
+            train(
+                config,
+                agents,
+                run_dir=out,
+                log=lambda line: print(line, flush=True),
+                checkpoint_every=args.checkpoint_every,
+                checkpoint_buffer=args.checkpoint_buffer,
+                resume=bool(args.resume),
+                extra={"args": dataclasses.asdict(args)},
+                time_limit_s=cli.time_limit_s(args.time_limit),
+            )
+    except KeyboardInterrupt:
+        how = "stopped by SIGTERM" if received else "interrupted (Ctrl-C)"
+        print(f"error: {how}; {what_an_interrupt_kept(out, args.checkpoint_buffer)}", file=sys.stderr)
+        return 143 if received else 130
     except ResumeError as error:  # a run directory that cannot continue: refused like a bad option
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -67,6 +67,37 @@ def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     np.testing.assert_array_equal(a["j_histogram"], b["j_histogram"])
 
 
+def wait_for(path, process, seconds=300):
+    deadline = time.time() + seconds
+    while not path.exists() and process.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert path.exists(), process.communicate()[0]
+
+
+@pytest.mark.slow
+def test_ctrl_c_and_sigterm_stop_a_run_in_one_line_that_says_how_to_continue(tmp_path):
+    run = tmp_path / "run"
+    long_run = [("60000" if arg == "6000" else arg) for arg in RUN]  # 30 epochs: it runs until stopped
+    victim = cli(*long_run, "--out", str(run))
+    wait_for(run / "checkpoints" / "1", victim)
+    victim.send_signal(signal.SIGINT)
+    output = victim.communicate(timeout=120)[0]
+    assert victim.returncode == 130, output
+    last = output.strip().splitlines()[-1]
+    assert re.fullmatch(rf"error: interrupted \(Ctrl-C\); the last good checkpoint \(after epoch \d+\) is kept: "
+                        rf"continue with python -m jtroac.train --resume {re.escape(str(run))}", last), output
+    assert "Traceback" not in output
+    epoch = int(re.search(r"after epoch (\d+)", last).group(1))
+
+    resumed = cli("--resume", str(run))
+    wait_for(run / "checkpoints" / str(epoch + 1), resumed)
+    resumed.send_signal(signal.SIGTERM)
+    output = resumed.communicate(timeout=120)[0]
+    assert resumed.returncode == 143, output
+    assert output.strip().splitlines()[-1].startswith("error: stopped by SIGTERM; the last good checkpoint (after epoch")
+    assert "Traceback" not in output
+
+
 SMALL = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "200", "--warmup", "100", "--hidden", "8", "8",
          "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2", "--checkpoint-every", "1"]
 
