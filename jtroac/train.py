@@ -609,7 +609,7 @@ def main(argv=None) -> int:
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
     try:
         with termination_as_interrupt() as received:
-            train(
+            rows = train(
                 config,
                 agents,
                 run_dir=out,
@@ -630,7 +630,8 @@ def main(argv=None) -> int:
     except Diverged as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    return 0
+    # Stopped at its time limit before its last epoch: 3, as reproduce.py, so a script can go on.
+    return 3 if rows and rows[-1]["epoch"] + 1 < config.num_epochs else 0
 
 
 if __name__ == "__main__":

@@ -212,7 +212,8 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
     args = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "200", "--warmup", "100", "--hidden", "8", "8",
             "--batch-size", "8", "--eval-episodes", "2", "--checkpoint-every", "0", "--time-limit", "0.001",
             "--out", str(run)]
-    assert main(args) == 0
+    assert main(args) == 3  # stopped at the time limit, after epoch 1 of 2
+    assert "stopping after epoch 1 at the time limit" in capsys.readouterr().out
     assert checkpoint.latest(checkpoint.manager(str(run))) == 1
     assert main(["--resume", str(run), "--steps", "600", "--time-limit", "None"]) == 0  # no limit, still 0
     assert sorted(set(pd.read_csv(run / "metrics.csv")["epoch"])) == [0, 1, 2]
