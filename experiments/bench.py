@@ -22,6 +22,7 @@ import numpy as np
 
 from jtroac.config import ALGOS
 from jtroac.envs import ENVS, MJX_ENVS
+from jtroac.rundir import write_atomically
 
 # Brax's hopper settings (brax/training/agents/sac README and its published config).
 BRAX_HOPPER = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, discounting=0.997,
@@ -488,14 +489,6 @@ XLA_REGIMES = ("paper", "sweep", "brax")  # part xla: 1 agent at 1 env, 15 agent
 MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no pendulum
 
 
-def write_whole(path: str, text: str):
-    """Writes `path` through a temporary file renamed into place: a stage stopped at its limit
-    mid-write keeps the records written before, not a file cut short."""
-    with open(path + ".tmp", "w") as f:
-        f.write(text)
-    os.replace(path + ".tmp", path)
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {', '.join(PARTS)}")
@@ -524,19 +517,17 @@ def main(argv=None):
     if needs_mjx and args.env not in MJX_ENVS:
         parser.error(f"--env {args.env}: parts {', '.join(needs_mjx)} run Brax's trainer or MJX's solver settings; "
                      f"choose --env from {', '.join(MJX_ENVS)}")
-    def regimes_of(option, value, choices):
+
+    def choices_of(option, value, choices):
         chosen = [r for r in value.split(",") if r]
         unknown = sorted(set(chosen) - set(choices))
         if unknown or not chosen:
             parser.error(f"{option}: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(choices)}")
         return chosen
 
-    profile_regimes = regimes_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
-    xla_regimes = regimes_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
-    algos = args.algos.split(",")
-    unknown = sorted(set(algos) - set(ALGOS))
-    if unknown:  # before the Brax run that comes first, not after it
-        parser.error(f"--algos: unknown {', '.join(unknown)}; choose from {', '.join(ALGOS)}")
+    profile_regimes = choices_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
+    xla_regimes = choices_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
+    algos = choices_of("--algos", args.algos, ALGOS)  # before the Brax run that comes first, not after it
     if args.check:
         return 0
     os.makedirs(args.out, exist_ok=True)
@@ -554,8 +545,9 @@ def main(argv=None):
         result["ratios"] = {name: result["env_steps_per_s"] / baselines[name] for name in vs if name in baselines}
         results.append(result)
         print(json.dumps(result), flush=True)
-        write_whole(os.path.join(args.out, "bench.json"), json.dumps(results, indent=2))
-        write_whole(os.path.join(args.out, "bench.md"), markdown(results) + "\n")
+        # renamed into place: a stage stopped at its limit mid-write keeps the records before
+        write_atomically(os.path.join(args.out, "bench.json"), lambda f: json.dump(results, f, indent=2))
+        write_atomically(os.path.join(args.out, "bench.md"), lambda f: f.write(markdown(results) + "\n"))
         return result
 
     def baseline(name, result, *vs):

@@ -19,7 +19,7 @@ touch -d @0 "$first_mark"
 # JTROAC_POLL_START_WAIT seconds, 10 unless set, are allowed for it); session.log stays after it,
 # so a session that has ended is polled after 2 s (a new one in an old directory has written its
 # pid by then)
-for waited in $(seq 0 "${JTROAC_POLL_START_WAIT:-10}"); do
+for waited in $(seq 0 $(("${JTROAC_POLL_START_WAIT:-10}" - 1))); do
   [ -e "$out/session.pid" ] && break
   [ -e "$out/session.log" ] && [ "$waited" -ge 2 ] && break
   sleep 1

@@ -113,12 +113,14 @@ stage reproduce-all 600 "${reproduce[@]}" --envs hopper,halfcheetah,ant --result
 run=("${@:2}")
 [ ${#run[@]} -eq 0 ] && run=("${stages[@]}")
 for name in "${run[@]}"; do
-  [ -n "${limits[$name]+set}" ] || { echo "unknown stage '$name'; choose from: ${stages[*]}"; exit 2; }
+  [ -n "$name" ] && [ -n "${limits[$name]+set}" ] || { echo "unknown stage '$name'; choose from: ${stages[*]}"; exit 2; }
 done
 mkdir -p "$out"
 running=$(cat "$out/session.pid" 2> /dev/null)
 if [ -n "$running" ] && grep -qs gpu_session "/proc/$running/cmdline"; then
-  echo "a session already runs in $out (pid $running): poll it with experiments/gpu_poll.sh, or stop it with kill $running"
+  # into its log too: the header's first call sends this script's own output nowhere
+  echo "a session already runs in $out (pid $running): poll it with experiments/gpu_poll.sh, or stop it with kill $running" \
+    | tee -a "$out/session.log"
   exit 3
 fi
 exec > >(tee -a "$out/session.log") 2>&1

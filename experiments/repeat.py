@@ -49,7 +49,7 @@ def differences(first: str, second: str) -> dict:
     `histograms` (names)."""
     a, b = learning_metrics(first), learning_metrics(second)
     if list(a.columns) != list(b.columns) or len(a) != len(b):  # a finding too, if one the comparison cannot locate
-        return {"same": False, "rows": [len(a), len(b)], "first_difference": None,
+        return {"same": False, "rows": len(a), "rows_of_the_second": len(b), "first_difference": None,
                 "columns": sorted(set(a.columns) ^ set(b.columns)), "histograms": []}
     unequal = pd.DataFrame({c: ~((a[c] == b[c]) | (a[c].isna() & b[c].isna())) for c in a.columns})
     columns = [c for c in a.columns if unequal[c].any()]
@@ -70,14 +70,16 @@ def summary(result: dict) -> str:
     if result["same"]:
         return f"identical: {result['rows']} rows of metrics.csv (all but the timings) and every histogram"
     lines = ["differ:"]
-    if isinstance(result.get("rows"), list):
-        lines.append(f"  metrics.csv holds {result['rows'][0]} rows in one run, {result['rows'][1]} in the other")
+    if "rows_of_the_second" in result:
+        lines.append(f"  metrics.csv holds {result['rows']} rows in one run, {result['rows_of_the_second']} in the "
+                     "other")
     if result.get("failed"):
         lines.append(f"  only {result['failed']} failed (exit codes {result['returncodes']})")
     if result.get("first_difference"):
         d = result["first_difference"]
         lines.append(f"  first at epoch {d['epoch'] + 1} (metrics.csv epoch {d['epoch']}), agent {d['agent']}, {d['column']}: "
                      f"{d['values'][0]!r} against {d['values'][1]!r}")
+    if result.get("columns"):  # differing values, or (runs of another shape) columns in one run only
         lines.append(f"  columns: {', '.join(result['columns'])}")
     if result.get("histograms"):
         lines.append(f"  histograms: {', '.join(result['histograms'])}")

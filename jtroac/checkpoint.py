@@ -10,6 +10,8 @@ it when complete, so a process killed mid-write never replaces the last good che
 
 from __future__ import annotations
 
+import logging
+
 import jax
 import orbax.checkpoint as ocp
 
@@ -17,13 +19,22 @@ from jtroac.rundir import checkpoint_dir
 
 
 def manager(run_dir: str, read_only: bool = False) -> ocp.CheckpointManager:
-    options = ocp.CheckpointManagerOptions(
-        max_to_keep=2,  # the latest, and the one before it in case the latest is unreadable
-        enable_async_checkpointing=False,  # the next epoch donates the state's buffers
-        read_only=read_only,
-        create=not read_only,
-    )
-    return ocp.CheckpointManager(checkpoint_dir(run_dir), options=options, item_names=("state", "policy", "meta"))
+    # A read-only manager (evaluate, the messages that name a run's last checkpoint) makes orbax
+    # warn, through absl, that it is read-only: three lines that would bury a one-line message.
+    absl = logging.getLogger("absl")
+    level = absl.level
+    if read_only:
+        absl.setLevel(logging.ERROR)
+    try:
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=2,  # the latest, and the one before it in case the latest is unreadable
+            enable_async_checkpointing=False,  # the next epoch donates the state's buffers
+            read_only=read_only,
+            create=not read_only,
+        )
+        return ocp.CheckpointManager(checkpoint_dir(run_dir), options=options, item_names=("state", "policy", "meta"))
+    finally:
+        absl.setLevel(level)
 
 
 def _non_empty(tree) -> dict:

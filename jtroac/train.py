@@ -500,7 +500,7 @@ def train(
         try:
             check_finite(agents, epoch, summaries, state_finite)
         except Diverged as error:
-            raise Diverged(f"{error}; stopping: {what_is_kept(mngr, checkpoint_buffer)}") from None
+            raise Diverged(f"{error}; stopping: {what_is_kept(mngr)}") from None
         done = epoch + 1
         out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
         # Every run that keeps checkpoints (a manager: checkpoint_every, resume or a time limit) saves its
@@ -510,20 +510,22 @@ def train(
         if mngr is not None and (scheduled or out_of_time):
             checkpoint.save(mngr, done, states, checkpoint_buffer)
         if out_of_time:
-            log(f"stopping after epoch {done} at the time limit; continue with --resume {run_dir}")
+            log(f"stopping after epoch {done} at the time limit; continue with python -m jtroac.train --resume {run_dir}")
             break
     return rows
 
 
-def what_is_kept(mngr, checkpoint_buffer: bool) -> str:
-    """What a run that stops on a non-finite value leaves to go on from, for its message."""
+def what_is_kept(mngr) -> str:
+    """What a run that stops early (a non-finite value, an interrupt) leaves to go on from, for its
+    message. Whether that checkpoint holds the replay buffers is its own record: a resumed run
+    may save without them, yet stop before its first save."""
     from jtroac import checkpoint
 
     kept = checkpoint.latest(mngr) if mngr else None
     if not kept:
         return "no checkpoint was saved"
     where = f"the last good checkpoint (after epoch {kept}) is kept"
-    if not checkpoint_buffer:  # saved without the replay buffers: a policy to evaluate, not a run to resume
+    if not checkpoint.restore_meta(mngr, kept)["with_buffer"]:  # a policy to evaluate, not a run to resume
         where += " (without replay buffers: evaluate it with python -m jtroac.evaluate; it cannot be resumed)"
     return where
 
@@ -567,18 +569,18 @@ def termination_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
-def what_an_interrupt_kept(run_dir: str, checkpoint_buffer: bool) -> str:
+def what_an_interrupt_kept(run_dir: str) -> str:
     """The message of a run stopped by Ctrl-C or SIGTERM: its last complete checkpoint (a save cut
     short is left as orbax's temporary directory, which a resume ignores) and how to go on."""
-    from jtroac import checkpoint
-    from jtroac.rundir import checkpoint_dir
+    from jtroac import checkpoint, cli
 
-    if not os.path.isdir(checkpoint_dir(run_dir)):
+    if not cli.has_checkpoints(run_dir):
         return "no checkpoint was saved"
     mngr = checkpoint.manager(run_dir, read_only=True)
     try:
-        kept = what_is_kept(mngr, checkpoint_buffer)
-        resumable = checkpoint.latest(mngr) is not None and checkpoint_buffer
+        kept = what_is_kept(mngr)
+        step = checkpoint.latest(mngr)
+        resumable = step is not None and checkpoint.restore_meta(mngr, step)["with_buffer"]
     finally:
         mngr.close()
     return f"{kept}: continue with python -m jtroac.train --resume {run_dir}" if resumable else kept
@@ -622,7 +624,7 @@ def main(argv=None) -> int:
             )
     except KeyboardInterrupt:
         how = "stopped by SIGTERM" if received else "interrupted (Ctrl-C)"
-        print(f"error: {how}; {what_an_interrupt_kept(out, args.checkpoint_buffer)}", file=sys.stderr)
+        print(f"error: {how}; {what_an_interrupt_kept(out)}", file=sys.stderr)
         return 143 if received else 130
     except ResumeError as error:  # a run directory that cannot continue: refused like a bad option
         print(f"error: {error}", file=sys.stderr)
@@ -635,4 +637,15 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        code = main()
+    except KeyboardInterrupt:  # in the imports or checks, before training began: nothing to keep
+        print("error: interrupted (Ctrl-C) before training began", file=sys.stderr)
+        code = 130
+    if code in (130, 143):
+        # An interrupt can leave orbax's asyncio tasks half done, and the interpreter's shutdown
+        # would print their tracebacks under the one-line message. Every file is written by now.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    raise SystemExit(code)

@@ -196,6 +196,7 @@ def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, 
         bench.main([*options, "--out", str(tmp_path / "b")])
     assert stopped.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
-    with pytest.raises(SystemExit):  # --check refuses them too: it validates before a lease
+    with pytest.raises(SystemExit) as stopped:  # --check refuses them too: it validates before a lease
         bench.main([*options, "--out", str(tmp_path / "b"), "--check"])
+    assert stopped.value.code == 2 and message in capsys.readouterr().err
     assert bench.main(["--out", str(tmp_path / "b"), "--check"]) == 0 and not (tmp_path / "b").exists()

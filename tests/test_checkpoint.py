@@ -328,11 +328,16 @@ def test_the_divergence_message_says_a_checkpoint_without_buffers_cannot_be_resu
     train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=run_dir, checkpoint_every=1,
           checkpoint_buffer=False, log=lambda line: None)
     mngr = checkpoint.manager(run_dir)
-    assert what_is_kept(mngr, checkpoint_buffer=False) == (
+    assert what_is_kept(mngr) == (
         "the last good checkpoint (after epoch 1) is kept (without replay buffers: evaluate it with python -m "
         "jtroac.evaluate; it cannot be resumed)")
-    assert what_is_kept(mngr, checkpoint_buffer=True) == "the last good checkpoint (after epoch 1) is kept"
-    assert what_is_kept(None, checkpoint_buffer=True) == "no checkpoint was saved"
+    assert what_is_kept(None) == "no checkpoint was saved"
+    # The checkpoint says what it holds, not the options of the run that stops: one saved with
+    # buffers can be resumed, also when the run that stopped was told to save without them.
+    full = str(tmp_path / "full")
+    train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=full, checkpoint_every=1,
+          checkpoint_buffer=True, log=lambda line: None)
+    assert what_is_kept(checkpoint.manager(full)) == "the last good checkpoint (after epoch 1) is kept"
 
 
 class NanObservationPendulum(Pendulum):

@@ -222,6 +222,10 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
     assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
                  "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(short)]) == 0
     assert main(["--resume", str(short), "--steps", "400"]) == 0
+    # a time limit passed on the last epoch stops nothing: the run finished
+    last = tmp_path / "last"
+    assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
+                 "--eval-episodes", "2", "--time-limit", "0.001", "--out", str(last)]) == 0
     assert len(pd.read_csv(short / "metrics.csv")) == 2
     capsys.readouterr()
     assert main(["--resume", str(short)]) == 0  # finished: nothing to train, and it says so

@@ -60,8 +60,12 @@ def test_runs_that_logged_different_numbers_of_rows_differ(repeated, tmp_path):
     metrics = pd.read_csv(cut / "metrics.csv")
     metrics[metrics["epoch"] == 0].to_csv(cut / "metrics.csv", index=False)
     result = repeat.differences(str(repeated / "run-1"), str(cut))
-    assert not result["same"] and result["rows"] == [4, 2]
+    assert not result["same"] and (result["rows"], result["rows_of_the_second"]) == (4, 2)
     assert "metrics.csv holds 4 rows in one run, 2 in the other" in repeat.summary(result)
+    extra = copy_of(repeated / "run-2", tmp_path, "extra")  # as many rows, one column more
+    pd.read_csv(extra / "metrics.csv").assign(only_here=0.0).to_csv(extra / "metrics.csv", index=False)
+    result = repeat.differences(str(repeated / "run-1"), str(extra))
+    assert not result["same"] and "columns: only_here" in repeat.summary(result)
 
 
 def test_timings_are_not_compared_and_a_nan_in_both_runs_agrees(repeated, tmp_path):
