@@ -151,6 +151,9 @@ def test_exploration_samples_around_the_ucb_step_of_the_current_critics():
         means(learner.critic_params, hp.beta_ub, lambda a: a),
     ):
         assert np.abs(np.asarray(wrong - expected)).max() > 1e-2
+    # A warm-up step (t = 0) acts with pi_T itself, TROAC's too: no shift, the same noise.
+    warm, _ = jax.jit(trainer.agent_step)(state, hp, jnp.int32(0))
+    np.testing.assert_allclose(warm.previous_action, jnp.tanh(mu + noise), rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize(
