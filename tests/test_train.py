@@ -236,6 +236,30 @@ def test_the_replay_buffer_marks_termination_as_terminal_and_a_time_limit_not(ep
     assert stored.terminated[steps == 2.0].sum() == 0
 
 
+class Beacon(Env):
+    """The same observation at every step, a reward of -||a||^2, termination at the fourth step."""
+
+    def reset(self, rng):
+        return State(pipeline_state=jnp.float32(0.0), obs=jnp.ones((2,)), reward=jnp.float32(0.0),
+                     done=jnp.float32(0.0))
+
+    def step(self, state, action):
+        t = state.pipeline_state + 1.0
+        return state.replace(pipeline_state=t, reward=-jnp.sum(action**2), done=jnp.where(t >= 4.0, 1.0, 0.0))
+
+    observation_size, action_size, backend = 2, 2, "jax"
+
+
+def test_evaluation_acts_with_tanh_mu_and_counts_rewards_until_termination():
+    config = dataclasses.replace(TINY, episode_length=10, eval_episodes=3)
+    trainer = make_train(config, env=Beacon())
+    state = trainer.init(jax.random.PRNGKey(0), preset("troac").as_arrays())
+    returns = jax.jit(trainer.evaluate)(state.learner.actor_params, state.obs_stats, jax.random.PRNGKey(1))
+    mu, _ = trainer.nets.actor.apply(state.learner.actor_params, jnp.ones((2,)))
+    # four steps of the deterministic action (no noise, no shift), none after the termination
+    np.testing.assert_allclose(returns, [-4.0 * float(jnp.sum(jnp.tanh(mu) ** 2))] * 3, rtol=1e-5)
+
+
 def test_observation_statistics_count_every_collected_observation_when_on():
     config = Config(**{**TINY.__dict__, "normalize_observations": True, "num_envs": 2})
     states, summaries = run_epochs(make_train(config), agents_of(("troac", 0)), epochs=1)
