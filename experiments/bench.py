@@ -336,7 +336,8 @@ def explore_all_candidates(q_ub, mu, std, *, delta, alpha, max_backtracks, line_
     shift = optimistic_shift(grad, std, delta)
     j = jnp.arange(k_max + 1)
     candidates = mu + (alpha ** j.astype(mu.dtype))[:, None] * shift
-    accepted = (jax.vmap(q_ub)(candidates) > q_mu) & (j <= max_backtracks)
+    moved = jnp.any(candidates != mu, axis=-1)  # as explore: a candidate equal to mu is refused
+    accepted = (jax.vmap(q_ub)(candidates) > q_mu) & moved & (j <= max_backtracks)
     first = jnp.where(accepted.any(), jnp.argmax(accepted), max_backtracks + 1)
     optimistic = delta > 0
     j_final = jnp.where(line_search, first, 0)

@@ -64,7 +64,11 @@ def explore(
 
     def try_candidate(carry):
         j, _ = carry
-        accepted = q_ub(candidate(j)) > q_mu
+        c = candidate(j)
+        # A candidate equal to mu (a zero gradient, or a shift below float32's resolution at mu)
+        # cannot improve strictly: refused outright, not by comparing two evaluations of q_ub(mu),
+        # which may differ in the last bit (value_and_grad's primal is compiled apart).
+        accepted = (q_ub(c) > q_mu) & jnp.any(c != mu)
         return jnp.where(accepted, j, j + 1), accepted
 
     j, _ = jax.lax.while_loop(searching, try_candidate, (jnp.int32(0), jnp.bool_(False)))

@@ -238,6 +238,29 @@ def test_troac_zero_gradient_falls_back(k):
     np.testing.assert_array_equal(np.asarray(mean), np.asarray(mu))
 
 
+def test_a_zero_gradient_falls_back_even_where_two_evaluations_of_q_ub_at_mu_disagree():
+    # On a GPU, value_and_grad's forward pass and a plain call of q_ub are compiled apart and may
+    # round differently. Mimic that: the primal under differentiation comes out 1e-3 below the
+    # plain value, with a zero gradient. Every candidate is mu itself, so none may be accepted.
+    @jax.custom_jvp
+    def q(a):
+        return jnp.float32(2.0) + 0.0 * jnp.sum(a)
+
+    @q.defjvp
+    def q_jvp(primals, tangents):
+        (a,), _ = primals, tangents
+        return q(a) - 1e-3, jnp.float32(0.0)
+
+    mu = jnp.array([0.5, -0.5])
+    q_mu, grad = jax.value_and_grad(q)(mu)
+    assert float(q(mu)) > float(q_mu) and not np.any(np.asarray(grad))  # the mismatch is there
+    search = lambda m: exploration_mean(q, m, jnp.ones(2), delta=DELTA, alpha=0.5, max_backtracks=4, line_search=True)
+    for run in (search, jax.jit(search)):
+        mean, j = run(mu)
+        assert int(j) == 5
+        np.testing.assert_array_equal(np.asarray(mean), np.asarray(mu))
+
+
 def test_troac_equality_is_not_improvement():
     # q_ub(candidate) == q_ub(mu) exactly for every candidate, the gradient is nonzero: strict > fails.
     mu = jnp.array([0.1, 0.2])
