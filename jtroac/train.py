@@ -515,10 +515,11 @@ def train(
     return rows
 
 
-def what_is_kept(mngr) -> str:
+def what_is_kept(mngr, run_dir: str | None = None) -> str:
     """What a run that stops early (a non-finite value, an interrupt) leaves to go on from, for its
-    message. Whether that checkpoint holds the replay buffers is its own record: a resumed run
-    may save without them, yet stop before its first save."""
+    message; with `run_dir`, the command that resumes it where it can be resumed. Whether that
+    checkpoint holds the replay buffers is its own record: a resumed run may save without them,
+    yet stop before its first save."""
     from jtroac import checkpoint
 
     kept = checkpoint.latest(mngr) if mngr else None
@@ -526,8 +527,8 @@ def what_is_kept(mngr) -> str:
         return "no checkpoint was saved"
     where = f"the last good checkpoint (after epoch {kept}) is kept"
     if not checkpoint.restore_meta(mngr, kept)["with_buffer"]:  # a policy to evaluate, not a run to resume
-        where += " (without replay buffers: evaluate it with python -m jtroac.evaluate; it cannot be resumed)"
-    return where
+        return where + " (without replay buffers: evaluate it with python -m jtroac.evaluate; it cannot be resumed)"
+    return where + (f": continue with python -m jtroac.train --resume {run_dir}" if run_dir else "")
 
 
 def mean_of_finite(values) -> float:
@@ -578,12 +579,9 @@ def what_an_interrupt_kept(run_dir: str) -> str:
         return "no checkpoint was saved"
     mngr = checkpoint.manager(run_dir, read_only=True)
     try:
-        kept = what_is_kept(mngr)
-        step = checkpoint.latest(mngr)
-        resumable = step is not None and checkpoint.restore_meta(mngr, step)["with_buffer"]
+        return what_is_kept(mngr, run_dir)
     finally:
         mngr.close()
-    return f"{kept}: continue with python -m jtroac.train --resume {run_dir}" if resumable else kept
 
 
 def main(argv=None) -> int:
