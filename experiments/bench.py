@@ -580,18 +580,21 @@ def main(argv=None):
         jtroac_algos("brax settings, physics fast", brax_like, "sac-128-fast", "sac-128", "brax-128",
                      epoch_steps=args.epoch_steps, physics="fast")
     if "xla" in parts:  # jtroac alone under each of XLA_VARIANTS, the first the others' baseline
+        # Brax's run of the same regime, where parts paper or brax measured it in this process
+        # (record skips it otherwise): a variant's figure against Brax, in one process.
         paper_epochs = dict(paper, epoch_steps=args.paper_epoch_steps)
-        xla_runs = {"paper": ("sac", 1, "paper regime", paper_epochs),
-                    "sweep": ("sac,oac,troac", 5, "sweep, paper regime", paper_epochs),
-                    "brax": ("sac", 1, "brax hopper settings", dict(brax_like, epoch_steps=args.epoch_steps))}
-        for run_algos, seeds, label, settings in (xla_runs[r] for r in xla_regimes):
+        xla_runs = {"paper": ("sac", 1, "paper regime", paper_epochs, "brax-1"),
+                    "sweep": ("sac,oac,troac", 5, "sweep, paper regime", paper_epochs, "brax-1"),
+                    "brax": ("sac", 1, "brax hopper settings", dict(brax_like, epoch_steps=args.epoch_steps),
+                             "brax-128")}
+        for run_algos, seeds, label, settings, brax_run in (xla_runs[r] for r in xla_regimes):
             for i, (name, options) in enumerate(XLA_VARIANTS.items()):
                 result = jtroac_run(args.env, run_algos, seeds, f"{label}, {name}", compiler_options=options, **settings)
                 result["compiler_options"] = options
                 if i == 0:
-                    baseline(f"xla {label}", result)
+                    baseline(f"xla {label}", result, brax_run)
                 else:
-                    record(result, f"xla {label}")
+                    record(result, f"xla {label}", brax_run)
     if "learner" in parts:
         for agents in (1, 15):
             record(learner_cost(args.env, agents))

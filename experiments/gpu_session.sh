@@ -65,18 +65,20 @@ no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
 # what no lease has measured yet (its "ninth session"), then the stages measured before, so that a
 # longer lease measures them again beside the rest. Limits are about twice a stage's expected time.
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
-# 3 x 5 sweep (about 6.5 minutes).
-stage bench-paper 780 python3 experiments/bench.py --parts paper,sweep --algos sac --out "$out/bench-paper"
+# 3 x 5 sweep (about 4.5 minutes); then the sweep under both of bench.py's XLA settings, with
+# MJX's solver loops inside CUDA graphs in the second, each set against this process's Brax run
+# (about 3 minutes more).
+stage bench-paper 900 python3 experiments/bench.py --parts paper,sweep,xla --xla-regimes sweep --algos sac \
+  --out "$out/bench-paper"
 # Issue 4's 15-minute target through reproduce.py, an evaluation every 128k steps. The sweep alone
 # at 256 envs (an evaluation every 64k) ran on 2026-12-17: 14.0 min extrapolated (docs/benchmarks.md).
 stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
   --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
 # Issue 4, XLA flags: jtroac's programs compiled with while loops and conditionals inside
 # command buffers (CUDA graphs) and without, in one process (bench.py's XLA_VARIANTS; jtroac's
-# compiler options only, so Brax is not run): the 3 x 5 sweep first (the target closest to its
-# line), then one agent, both in the paper's regime, where MJX's solver loops bound the step;
-# then Brax's hopper settings (about 8 minutes in all).
-stage bench-xla 900 python3 experiments/bench.py --parts xla --xla-regimes sweep,paper,brax --out "$out/bench-xla"
+# compiler options only, so Brax is not run): one agent in the paper's regime, where MJX's solver
+# loops bound the step, then Brax's hopper settings (the sweep is in bench-paper; about 5 minutes).
+stage bench-xla 600 python3 experiments/bench.py --parts xla --xla-regimes paper,brax --out "$out/bench-xla"
 # Issue 4: the learner alone (1 and 15 agents) and TROAC's search alone (measured in the sixth
 # session: docs/runs/bench-2026-12-14-h200-b).
 stage bench-more 480 python3 experiments/bench.py --parts learner,search --out "$out/bench-more"

@@ -181,6 +181,25 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
                      ("sac", 1, variants[0], 10), ("sac", 1, variants[1], 10)]
 
 
+def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path, monkeypatch):
+    import json
+
+    import bench
+
+    def fake_run(env_name, algos, seeds, label, compiler_options=None, **settings):
+        loops = compiler_options == list(bench.XLA_VARIANTS.values())[1]
+        return {"part": f"jtroac {algos} x{seeds} {label}", "env_steps_per_s": 1400.0 if loops else 1200.0}
+
+    monkeypatch.setattr(bench, "jtroac_run", fake_run)
+    monkeypatch.setattr(bench, "brax_sac", lambda *a, **k: {"part": "brax", "env_steps_per_s": 125.0})
+    bench.main(["--parts", "paper,xla", "--xla-regimes", "sweep", "--algos", "sac", "--out", str(tmp_path)])
+    results = json.load(open(tmp_path / "bench.json"))
+    assert [r["ratios"] for r in results[2:]] == [{"brax-1": 9.6}, {"xla sweep, paper regime": 1400 / 1200,
+                                                                    "brax-1": 11.2}]
+    bench.main(["--parts", "xla", "--xla-regimes", "sweep", "--out", str(tmp_path)])  # no Brax run: no ratio to it
+    assert [r["ratios"] for r in json.load(open(tmp_path / "bench.json"))] == [{}, {"xla sweep, paper regime": 1400 / 1200}]
+
+
 @pytest.mark.parametrize("options, message", [
     (["--parts", "search,fast", "--env", "pendulum"], "--env pendulum: parts fast run Brax's trainer or MJX's solver"),
     (["--parts", "speed"], "--parts: unknown speed; choose from paper, sweep"),
