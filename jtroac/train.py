@@ -510,9 +510,14 @@ def train(
         if mngr is not None and (scheduled or out_of_time):
             checkpoint.save(mngr, done, states, checkpoint_buffer)
         if out_of_time:
-            log(f"stopping after epoch {done} at the time limit; continue with python -m jtroac.train --resume {run_dir}")
+            log(f"stopping after epoch {done} at the time limit; {how_to_continue(run_dir)}")
             break
     return rows
+
+
+def how_to_continue(run_dir: str) -> str:
+    """The command that resumes a run stopped early, for the messages that say so."""
+    return f"continue with python -m jtroac.train --resume {run_dir}"
 
 
 def what_is_kept(mngr, run_dir: str | None = None) -> str:
@@ -528,7 +533,7 @@ def what_is_kept(mngr, run_dir: str | None = None) -> str:
     where = f"the last good checkpoint (after epoch {kept}) is kept"
     if not checkpoint.restore_meta(mngr, kept)["with_buffer"]:  # a policy to evaluate, not a run to resume
         return where + " (without replay buffers: evaluate it with python -m jtroac.evaluate; it cannot be resumed)"
-    return where + (f": continue with python -m jtroac.train --resume {run_dir}" if run_dir else "")
+    return where + (f": {how_to_continue(run_dir)}" if run_dir else "")
 
 
 def mean_of_finite(values) -> float:
