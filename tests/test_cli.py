@@ -21,8 +21,10 @@ TINY = [
 ]
 
 
-def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
+def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
+    # read only when the backend starts (already, here): the manifest must record it all the same
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_deterministic_ops=true")
     assert main(["--algo", "sac,troac", "--seeds", "2", "--K", "3", "--out", str(out), *TINY]) == 0
     progress = capsys.readouterr().out
     assert "epoch 2/2" in progress and "env steps/s" in progress
@@ -34,6 +36,7 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys):
     assert manifest["agents"][2]["hparams"]["max_backtracks"] == 3
     assert manifest["device_kind"] == jax.devices()[0].device_kind  # "cpu" here, "NVIDIA H200" there
     assert manifest["date"] == datetime.datetime.now(datetime.timezone.utc).date().isoformat()
+    assert manifest["xla_flags"] == "--xla_gpu_deterministic_ops=true"
 
     metrics = pd.read_csv(out / "metrics.csv")
     assert len(metrics) == 2 * 4  # epochs x agents
