@@ -60,47 +60,46 @@ reproduce=(python3 experiments/reproduce.py --steps 320000 --epoch-steps 64000 -
 # limit of its own and one process per regime, so that a hang takes only one. The traces stay
 # on the machine: too large to bring back.
 no_graphs=(env XLA_FLAGS="--xla_gpu_enable_command_buffer=")
-# The order of docs/benchmarks.md's plan for the next lease: the paper's regime and the 15-minute
-# target with the learner of commit 5522250 first, then the XLA flags and the learner alone; then
-# what no lease has measured yet (its "ninth session"), then the stages measured before, so that a
-# longer lease measures them again beside the rest. Limits are about twice a stage's expected time.
+# The order of docs/benchmarks.md's plan for the next lease (its "thirty-fifth session"): the
+# figures the learner of commit 5522250 still lacks first, then the stages that lease measured,
+# so that a longer lease measures them again on its own card. Limits are about twice a stage's
+# expected time.
+# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there, and
+# the same with physics fast (one process: the fast runs' ratios are to these; about 9 minutes).
+stage bench-brax 1080 python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
+# Issue 4, XLA settings: jtroac's programs compiled under each of bench.py's XLA_VARIANTS in one
+# process (jtroac's compiler options only, so Brax is not run): while loops and conditionals
+# inside command buffers (CUDA graphs), and deterministic ops (the price of bit-exact runs), for
+# one agent in the paper's regime and at Brax's hopper settings (about 7 minutes).
+stage bench-xla 720 python3 experiments/bench.py --parts xla --xla-regimes paper,brax --out "$out/bench-xla"
+# Issue 4: the MJX ceiling at the training runs' batch sizes, batch 1 first, with jtroac's resets,
+# one vmap, and Brax's training wrappers beside the raw env (2026-12-19: its first three records).
+stage bench-ceiling 420 python3 experiments/bench.py --parts ceiling --out "$out/bench-ceiling"
+# Issue 5: halfcheetah and ant with the current learner (about 5 minutes each on an H100;
+# docs/runs/reproduce, ninth session, before 5522250).
+stage reproduce-halfcheetah 720 "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
+stage reproduce-ant 720 "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
 # Issues 3 and 4: the paper's regime (1 env per agent): Brax SAC and jtroac SAC alone, then the
-# 3 x 5 sweep (about 4.5 minutes); then the sweep under both of bench.py's XLA settings, with
-# MJX's solver loops inside CUDA graphs in the second, each set against this process's Brax run
-# (about 3 minutes more).
+# 3 x 5 sweep (about 4.5 minutes); then the sweep under each of bench.py's XLA settings, each set
+# against this process's Brax run (about 4.5 minutes more; 10.96x Brax on 2026-12-19).
 stage bench-paper 900 python3 experiments/bench.py --parts paper,sweep,xla --xla-regimes sweep --algos sac \
   --out "$out/bench-paper"
-# Issue 4's 15-minute target through reproduce.py, an evaluation every 128k steps. The sweep alone
-# at 256 envs (an evaluation every 64k) ran on 2026-12-17: 14.0 min extrapolated (docs/benchmarks.md).
+# Issue 4's 15-minute target through reproduce.py, an evaluation every 128k steps (11.4 min
+# extrapolated on 2026-12-19).
 stage reproduce-hopper-256 600 python3 experiments/reproduce.py --steps 384000 --epoch-steps 128000 --num-envs 256 \
   --envs hopper --out "$out/reproduce-256" --no-checkpoint-buffer --results "$out/docs-hopper-256/results.md"
-# Issue 4, XLA flags: jtroac's programs compiled with while loops and conditionals inside
-# command buffers (CUDA graphs) and without, in one process (bench.py's XLA_VARIANTS; jtroac's
-# compiler options only, so Brax is not run): one agent in the paper's regime, where MJX's solver
-# loops bound the step, then Brax's hopper settings (the sweep is in bench-paper; about 5 minutes).
-stage bench-xla 600 python3 experiments/bench.py --parts xla --xla-regimes paper,brax --out "$out/bench-xla"
-# Issue 4: the learner alone (1 and 15 agents) and TROAC's search alone (measured in the sixth
-# session: docs/runs/bench-2026-12-14-h200-b).
+# Issue 4: the learner alone (1 and 15 agents) and TROAC's search alone.
 stage bench-more 480 python3 experiments/bench.py --parts learner,search --out "$out/bench-more"
-# The README's reproducibility: one small hopper config trained twice, compared bit for bit (two
-# sweeps that differed in an XLA flag and --steps diverged from the first epoch, 2026-12-17), then
-# the same under XLA's deterministic GPU ops (about 2.5 minutes each).
+# The README's reproducibility: one small hopper config trained twice, compared bit for bit, then
+# the same under XLA's deterministic GPU ops (about 3 minutes each; on 2026-12-19 the first pair
+# differed from the first epoch and the second was identical).
 repeat_args=(-- --algo sac,troac --env hopper --num-envs 16 --steps 32000 --epoch-steps 16000 --checkpoint-every 0)
 stage repeat 420 python3 experiments/repeat.py --out "$out/repeat" "${repeat_args[@]}"
 stage repeat-deterministic 420 python3 experiments/repeat.py --out "$out/repeat-deterministic" --deterministic-ops \
   "${repeat_args[@]}"
-# Issue 4: the MJX ceiling at the training runs' batch sizes, batch 1 first, with jtroac's resets,
-# one vmap, and Brax's training wrappers beside the raw env (where jtroac trails Brax: batch 1).
-stage bench-ceiling 420 python3 experiments/bench.py --parts ceiling --out "$out/bench-ceiling"
 # Issue 4: the profile at Brax's settings again (about 2.5 minutes; docs/runs/bench-2026-12-14-h200-c).
 stage bench-profile-brax 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes brax \
   --out "$out/bench-profile-brax"
-# Issue 4: Brax's SAC trainer at its hopper settings against jtroac SAC and TROAC there, and
-# the same with physics fast (one process: the fast runs' ratios are to these; about 9 minutes).
-stage bench-brax 1080 python3 experiments/bench.py --parts brax,fast --algos sac,troac --out "$out/bench-brax"
-# Issue 5: halfcheetah and ant (about 5 minutes each on an H100; docs/runs/reproduce, ninth session).
-stage reproduce-halfcheetah 720 "${reproduce[@]}" --envs halfcheetah --results "$out/docs-halfcheetah/results.md"
-stage reproduce-ant 720 "${reproduce[@]}" --envs ant --results "$out/docs-ant/results.md"
 # Issue 4: a profile of a training epoch in the paper's regime (docs/runs/bench-2026-12-15-h100).
 stage bench-profile-paper 240 "${no_graphs[@]}" python3 experiments/bench.py --parts profile --profile-regimes paper \
   --out "$out/bench-profile-paper"

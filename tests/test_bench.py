@@ -166,19 +166,20 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
     bench.main(["--parts", "xla", "--env", "pendulum", "--paper-epoch-steps", "10", "--epoch-steps", "256",
                 "--out", str(tmp_path)])
     variants = list(bench.XLA_VARIANTS.values())
-    assert calls == [("sac", 1, variants[0], 10), ("sac", 1, variants[1], 10),
-                     ("sac,oac,troac", 5, variants[0], 10), ("sac,oac,troac", 5, variants[1], 10),
-                     ("sac", 1, variants[0], 256), ("sac", 1, variants[1], 256)]
+    runs = [("sac", 1, 10), ("sac,oac,troac", 5, 10), ("sac", 1, 256)]  # paper regime, sweep, Brax's settings
+    assert calls == [(algos, seeds, variant, steps) for algos, seeds, steps in runs for variant in variants]
     results = json.load(open(tmp_path / "bench.json"))
-    assert [r["ratios"] for r in results[1::2]] == [{"xla paper regime": 1.5}, {"xla sweep, paper regime": 1.5},
-                                                   {"xla brax hopper settings": 1.5}]
+    others = [r for r in results if r["compiler_options"] != variants[0]]  # each set against its regime's first
+    assert [r["ratios"] for r in others] == [{label: 1.5} for label in ("xla paper regime", "xla sweep, paper regime",
+                                                                        "xla brax hopper settings")
+                                             for _ in variants[1:]]
     assert all(r["compiler_options"] in variants for r in results)
 
     calls.clear()  # --xla-regimes: only those runs, in the order given
     bench.main(["--parts", "xla", "--env", "pendulum", "--paper-epoch-steps", "10", "--xla-regimes", "sweep,paper",
                 "--out", str(tmp_path)])
-    assert calls == [("sac,oac,troac", 5, variants[0], 10), ("sac,oac,troac", 5, variants[1], 10),
-                     ("sac", 1, variants[0], 10), ("sac", 1, variants[1], 10)]
+    assert calls == [(algos, seeds, variant, 10) for algos, seeds in (("sac,oac,troac", 5), ("sac", 1))
+                     for variant in variants]
 
 
 def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path, monkeypatch):
@@ -194,10 +195,11 @@ def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path,
     monkeypatch.setattr(bench, "brax_sac", lambda *a, **k: {"part": "brax", "env_steps_per_s": 125.0})
     bench.main(["--parts", "paper,xla", "--xla-regimes", "sweep", "--algos", "sac", "--out", str(tmp_path)])
     results = json.load(open(tmp_path / "bench.json"))
-    assert [r["ratios"] for r in results[2:]] == [{"brax-1": 9.6}, {"xla sweep, paper regime": 1400 / 1200,
-                                                                    "brax-1": 11.2}]
+    assert [r["ratios"] for r in results[2:4]] == [{"brax-1": 9.6}, {"xla sweep, paper regime": 1400 / 1200,
+                                                                     "brax-1": 11.2}]
     bench.main(["--parts", "xla", "--xla-regimes", "sweep", "--out", str(tmp_path)])  # no Brax run: no ratio to it
-    assert [r["ratios"] for r in json.load(open(tmp_path / "bench.json"))] == [{}, {"xla sweep, paper regime": 1400 / 1200}]
+    assert [r["ratios"] for r in json.load(open(tmp_path / "bench.json"))][:2] == [
+        {}, {"xla sweep, paper regime": 1400 / 1200}]
 
 
 @pytest.mark.parametrize("options, message", [

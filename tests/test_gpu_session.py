@@ -58,7 +58,7 @@ def recorded_commands(tmp_path) -> tuple[list[list[str]], str]:
 def test_every_stage_runs_once_in_order_and_its_command_validates(tmp_path, capsys):
     commands, log = recorded_commands(tmp_path)
     stages = re.findall(r"^stage (\S+) ", open(SCRIPT).read(), re.M)
-    assert stages[:4] == ["bench-paper", "reproduce-hopper-256", "bench-xla", "bench-more"]  # the next lease's plan
+    assert stages[:4] == ["bench-brax", "bench-xla", "bench-ceiling", "reproduce-halfcheetah"]  # the next lease's plan
     assert re.findall(r"^== \S+ (\S+): exit 0", log, re.M) == stages
     assert len(commands) == len(stages)
     for command in commands:
