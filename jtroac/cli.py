@@ -43,7 +43,7 @@ class Args:
     steps: int = 1_500_000
     """Environment steps per agent, warm-up included (paper: 1.5M)."""
     out: Optional[str] = None
-    """Run directory (default: runs/ENV-ALGO-TIMESTAMP)."""
+    """Run directory; unset (None): runs/ENV-ALGO-TIMESTAMP."""
     num_envs: int = 1
     """Environments per agent (paper: 1)."""
     utd: float = 1.0
@@ -51,13 +51,13 @@ class Args:
     epoch_steps: int = 30_000
     """Environment steps per agent between evaluations and logs (paper: 30 000, 50 epochs)."""
     episode_length: Optional[int] = None
-    """Time limit in steps (default 1000; 200 for pendulum)."""
+    """Time limit in steps; unset (None): 1000, or 200 for pendulum."""
     warmup: int = 10_000
     """Warm-up transitions from the unshifted policy, no gradient steps; a multiple of --num-envs, rounded up."""
     batch_size: int = 256
     """Transitions per gradient step, sampled with replacement (paper: 256)."""
     buffer_size: Optional[int] = None
-    """Replay capacity per agent (default: min(1e6, steps))."""
+    """Replay capacity per agent; unset (None): min(1e6, steps)."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of actor and critics."""
     eval_episodes: int = 10
