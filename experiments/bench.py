@@ -185,8 +185,8 @@ def jtroac_run(env_name: str, algos: str, seeds: int, label: str, compiler_optio
 # a while loop outside a graph copies its predicate to the host and waits for it on every trip
 # (XLA's WhileThunk; MJX's solver loops make hundreds of trips per env step); inside one it need
 # not. jax's compile(compiler_options=...) takes the list spelled out, not XLA_FLAGS' "+WHILE" form.
-# The third arm is the price of bit-exact GPU runs: two runs of one config agree bit for bit only
-# under deterministic ops (an H200, 2026-12-19: docs/benchmarks.md, thirty-fifth session).
+# The third arm is the price of bit-exact GPU runs: two runs of one config agreed bit for bit
+# under deterministic ops and not without (an H200, 2026-12-19: docs/benchmarks.md).
 COMMAND_BUFFERS = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION"
 XLA_VARIANTS = {
     "graphs of kernels and library calls": {"xla_gpu_enable_command_buffer": COMMAND_BUFFERS},

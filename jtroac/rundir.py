@@ -68,8 +68,8 @@ class RunWriter:
             "devices": [str(d) for d in jax.devices()],
             "device_kind": jax.devices()[0].device_kind,  # "NVIDIA H200"; the names above are "cuda:0"
             "date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),  # of this invocation
-            # Two GPU runs of one config agree bit for bit only under --xla_gpu_deterministic_ops
-            # (measured on an H200: README, "Reproducibility"), so a run says how it was compiled.
+            # Two GPU runs of one config agreed bit for bit under --xla_gpu_deterministic_ops and
+            # not without (an H200: README, "Reproducibility"), so a run says how it was compiled.
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
             **(extra or {}),
         }
