@@ -1,38 +1,115 @@
-"""Configuration: static shapes and loop lengths (Config) apart from vmappable hyperparameters (HParams).
+"""The static configuration of a run (shapes and loop lengths), validated where it is built.
 
-SAC, OAC and TROAC are presets of HParams, never Python branches: every field of HParams is
-a traced leaf, so agents that differ only in algorithm or hyperparameters are vmapped in one
-compiled program. Defaults are the paper's Appendix B (Tables 1-3).
+Everything here is plain Python, without JAX, so that the command line answers `--help` and
+refuses a bad option at once. The vmappable hyperparameters live in `jtroac.hparams`. Defaults
+are the paper's Appendix B; `PRESETS` names other published settings as data.
 """
 
 from __future__ import annotations
 
 import dataclasses
-
-import jax.numpy as jnp
-from flax import struct
+import math
+import re
 
 ALGOS = ("sac", "oac", "troac")
+MJX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")
+ENVS = MJX_ENVS + ("pendulum",)  # pendulum: a pure-JAX task that learns on a CPU in a minute
+PHYSICS = ("brax", "fast")
+INT32_LIMIT = 2**31  # the trainer counts steps, episodes and rows in int32
+HISTOGRAM_BINS = 41  # the action histograms: 41 equal bins on [-1, 1]
+
+
+class ConfigError(ValueError):
+    """A configuration or hyperparameter that cannot run: one line naming the option and its valid values."""
+
+
+def check(condition: bool, message: str):
+    if not condition:
+        raise ConfigError(message)
+
+
+def group_of(agent: str) -> str:
+    """An agent's name without its seed, the algorithm and grid point its seeds share:
+    'troac-alpha0.3-seed2' -> 'troac-alpha0.3'. (jtroac.sweep names agents.)"""
+    return re.sub(r"-seed\d+$", "", agent)
+
+
+def default_episode_length(env: str) -> int:
+    """Gym's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1."""
+    return 200 if env == "pendulum" else 1000
+
+
+def physics_error(env: str, physics: str) -> str | None:
+    """Why `physics` cannot be used with `env` (one line naming the choices), or None."""
+    if physics not in PHYSICS:
+        return f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}"
+    if physics != "brax" and env not in MJX_ENVS:
+        return f"--physics {physics} sets MJX's solver, and {env} has none: only --physics brax applies to it"
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Everything that sets a shape or a loop length, hence is static under jit."""
+    """Everything that sets a shape or a loop length, hence is static under jit. A field left
+    None takes the default that depends on the others (see each)."""
 
     env: str = "hopper"
     total_steps: int = 1_500_000  # env steps per agent, warm-up included: a multiple of epoch_steps
-    num_envs: int = 1  # environments per agent
+    num_envs: int = 1  # environments per agent (the paper: 1)
     utd: float = 1.0  # gradient steps per environment step; num_envs * utd must be whole
     batch_size: int = 256  # Appendix B
-    buffer_size: int = 1_000_000  # Appendix B: max replay size
+    buffer_size: int | None = None  # replay capacity per agent; None: min(1e6 (Appendix B), total_steps)
     warmup: int = 10_000  # Appendix B: warm-up transitions, from the unshifted policy
     hidden: tuple[int, ...] = (256, 256)  # Appendix B: [256, 256] ReLU
-    episode_length: int = 1000  # Gym's time limit (see DESIGN.md on Appendix B's "horizon")
-    epoch_steps: int = 30_000  # env steps per agent per epoch: 50 epochs make 1.5M
+    episode_length: int | None = None  # None: Gym's time limit (1000; pendulum 200)
+    epoch_steps: int = 30_000  # env steps per agent per epoch (50 epochs make 1.5M); capped at total_steps
     eval_episodes: int = 10  # Appendix B: episodes per evaluation, run as one batch
     k_max: int = 10  # largest K of the run: the line-search histogram has k_max + 2 bins
     physics: str = "brax"  # 'brax' as Brax defines the env; 'fast' Brax's MJX ant solver settings
     normalize_observations: bool = False  # running mean/std of observations (Brax's option; not the paper's)
+
+    def __post_init__(self):
+        derived = {
+            "hidden": tuple(self.hidden),
+            "buffer_size": min(1_000_000, self.total_steps) if self.buffer_size is None else self.buffer_size,
+            "episode_length": (default_episode_length(self.env) if self.episode_length is None
+                               else self.episode_length),
+            "epoch_steps": min(self.epoch_steps, self.total_steps),
+        }
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
+        self._validate()
+
+    def _validate(self):
+        check(self.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {self.env!r}")
+        error = physics_error(self.env, self.physics)
+        check(error is None, error)
+        check(self.num_envs >= 1, f"--num-envs must be >= 1, got {self.num_envs}")
+        check(0 < self.utd < math.inf, f"--utd must be a finite number > 0, got {self.utd:g}")
+        updates = self.num_envs * self.utd
+        check(updates >= 1 and math.isclose(updates, round(updates)),
+              f"--num-envs * --utd must be a whole number >= 1 (gradient steps per vector step), "
+              f"got {self.num_envs} * {self.utd:g} = {updates:g}")
+        check(self.warmup >= 0, f"--warmup must be >= 0, got {self.warmup}")
+        check(self.total_steps > 0, f"--steps must be > 0, got {self.total_steps}")
+        check(self.total_steps >= self.warmup, f"--steps must be at least --warmup ({self.warmup}), got {self.total_steps}")
+        check(self.epoch_steps > 0, f"--epoch-steps must be > 0, got {self.epoch_steps}")
+        check(self.epoch_steps % self.num_envs == 0,
+              f"--epoch-steps must be a multiple of --num-envs ({self.num_envs}), got {self.epoch_steps}")
+        check(self.total_steps % self.epoch_steps == 0,
+              f"--steps must be a multiple of --epoch-steps ({self.epoch_steps}), got {self.total_steps}")
+        check(self.batch_size >= 1, f"--batch-size must be >= 1, got {self.batch_size}")
+        check(self.buffer_size >= self.num_envs,
+              f"--buffer-size must be at least --num-envs ({self.num_envs}), got {self.buffer_size}")
+        check(self.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {self.eval_episodes}")
+        check(bool(self.hidden) and all(w >= 1 for w in self.hidden), f"--hidden must be positive widths, got {self.hidden}")
+        check(self.episode_length >= 1, f"--episode-length must be >= 1, got {self.episode_length}")
+        check(0 <= self.k_max <= MAX_K, f"--K must be at most {MAX_K} (the j histogram keeps K + 2 counts per agent), "
+              f"got {self.k_max}")
+        for option, value in (("--steps", self.total_steps), ("--batch-size", self.batch_size),
+                              ("--buffer-size", self.buffer_size), ("--episode-length", self.episode_length),
+                              ("--eval-episodes", self.eval_episodes)):
+            check(value < INT32_LIMIT, f"{option} must be below 2**31 (the trainer counts in int32), got {value}")
 
     @property
     def updates_per_step(self) -> int:
@@ -49,51 +126,34 @@ class Config:
         return self.epoch_steps // self.num_envs
 
 
-@struct.dataclass
-class HParams:
-    """Hyperparameters that do not set shapes: traced leaves, vmapped like the seed."""
-
-    delta: jnp.ndarray = 23.5298  # Table 2: KL bound of the optimistic shift (0 is SAC)
-    beta_ub: jnp.ndarray = 4.66  # Table 2: optimism of the exploration UCB
-    beta_lb: jnp.ndarray = -1.0  # Table 2: pessimism of critic target and actor loss (-1 = min)
-    alpha: jnp.ndarray = 0.5  # Table 3: backtracking reduction coefficient
-    max_backtracks: jnp.ndarray = 10  # Table 3: K, so at most K + 1 candidates
-    line_search: jnp.ndarray = True  # TROAC's backtracking on (True) or OAC's single step
-    gamma: jnp.ndarray = 0.99  # Table 1
-    tau: jnp.ndarray = 0.005  # Table 1: Polyak coefficient of the target critics
-    lr_actor: jnp.ndarray = 3e-4  # Table 1
-    lr_critic: jnp.ndarray = 3e-4  # Table 1
-    lr_temperature: jnp.ndarray = 3e-4  # the official OAC code uses the actor's rate
-    reward_scale: jnp.ndarray = 1.0  # the official OAC code's default
-
-    def as_arrays(self) -> "HParams":
-        """Concrete dtypes, so that presets of different algorithms stack into one pytree."""
-        return HParams(
-            delta=jnp.asarray(self.delta, jnp.float32),
-            beta_ub=jnp.asarray(self.beta_ub, jnp.float32),
-            beta_lb=jnp.asarray(self.beta_lb, jnp.float32),
-            alpha=jnp.asarray(self.alpha, jnp.float32),
-            max_backtracks=jnp.asarray(self.max_backtracks, jnp.int32),
-            line_search=jnp.asarray(self.line_search, jnp.bool_),
-            gamma=jnp.asarray(self.gamma, jnp.float32),
-            tau=jnp.asarray(self.tau, jnp.float32),
-            lr_actor=jnp.asarray(self.lr_actor, jnp.float32),
-            lr_critic=jnp.asarray(self.lr_critic, jnp.float32),
-            lr_temperature=jnp.asarray(self.lr_temperature, jnp.float32),
-            reward_scale=jnp.asarray(self.reward_scale, jnp.float32),
-        )
+# The largest K: the j histogram of every agent has K + 2 bins (j = 0..K and the fallback).
+MAX_K = 1000
 
 
-def preset(algo: str, **overrides) -> HParams:
-    """The algorithm as hyperparameters (DESIGN.md): sac = {delta: 0}, oac = no line search."""
-    if algo not in ALGOS:
-        raise ValueError(f"--algo must be one of {', '.join(ALGOS)}, got {algo!r}")
-    hparams = HParams().replace(**overrides)
-    # The algorithm's defining fields come last, so a sweep-wide --delta cannot turn SAC optimistic.
-    if algo == "sac":
-        hparams = hparams.replace(delta=0.0, line_search=False)
-    elif algo == "oac":
-        hparams = hparams.replace(line_search=False)
-    else:
-        hparams = hparams.replace(line_search=True)
-    return hparams
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """Published settings as data: Config fields and HParams fields (`lr` sets all three rates)."""
+
+    description: str
+    config: dict
+    hparams: dict
+
+
+PRESETS = {
+    "paper": Preset("the TROAC paper's Appendix B: 1 env per agent, one gradient step per env step", {}, {}),
+    # brax/training/agents/sac's published hopper settings: 128 envs, batch 512, 64 gradient steps
+    # per 128-env step, min_replay_size 8192, discounting 0.997, learning rate 6e-4, reward scaling 30.
+    # Epochs of 128 000 steps (1000 vector steps), 12 of them: about the paper's 1.5M.
+    "brax-hopper": Preset(
+        "Brax's published SAC settings for hopper",
+        {"num_envs": 128, "utd": 0.5, "batch_size": 512, "warmup": 8192, "normalize_observations": True,
+         "total_steps": 1_536_000, "epoch_steps": 128_000},
+        {"gamma": 0.997, "lr": 6e-4, "reward_scale": 30.0},
+    ),
+}
+
+
+def preset_config(name: str, **fields) -> Config:
+    """The preset's Config, with `fields` given explicitly taking precedence."""
+    check(name in PRESETS, f"--preset must be one of {', '.join(PRESETS)}, got {name!r}")
+    return Config(**{**PRESETS[name].config, **fields})

@@ -8,21 +8,32 @@ separates termination (not bootstrapped) from truncation at the time limit (boot
 
 from __future__ import annotations
 
+import contextlib
+import io
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from brax.envs.base import Env, State
 from flax import struct
 
-MJX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")
-ENVS = MJX_ENVS + ("pendulum",)
-PHYSICS = ("brax", "fast")
+from jtroac.config import ENVS, check, physics_error
 
 
-def default_episode_length(name: str) -> int:
-    """Gym's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1."""
-    return 200 if name == "pendulum" else 1000
+def _import_brax_base():
+    """brax.envs.base, without the two lines MJX prints on import when its optional Warp backend
+    is not installed ("Failed to import warp", "Failed to import mujoco_warp"): jtroac runs MJX's
+    JAX implementation, so they say nothing. Anything else printed is passed on."""
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        from brax.envs import base
+    for line in printed.getvalue().splitlines():
+        if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+            print(line)
+    return base
+
+
+_brax_base = _import_brax_base()
+Env, State = _brax_base.Env, _brax_base.State
 
 
 class Pendulum(Env):
@@ -64,21 +75,11 @@ class Pendulum(Env):
         return "jax"
 
 
-def physics_error(name: str, physics: str) -> str | None:
-    """Why `physics` cannot be used with env `name` (one line naming the choices), or None."""
-    if physics not in PHYSICS:
-        return f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}"
-    if physics != "brax" and name not in MJX_ENVS:
-        return f"--physics {physics} sets MJX's solver, and {name} has none: only --physics brax applies to it"
-    return None
-
-
 def make_env(name: str, physics: str = "brax") -> Env:
     """The raw (unwrapped) environment; MJX envs use backend='mjx'."""
-    if name not in ENVS:
-        raise ValueError(f"--env must be one of {', '.join(ENVS)}, got {name!r}")
-    if error := physics_error(name, physics):
-        raise ValueError(error)
+    check(name in ENVS, f"--env must be one of {', '.join(ENVS)}, got {name!r}")
+    error = physics_error(name, physics)
+    check(error is None, error)
     if name == "pendulum":
         return Pendulum()
     from brax import envs as brax_envs  # deferred: importing MJX is slow and pendulum needs none
@@ -151,7 +152,7 @@ class AutoReset:
 
     def step_without_reset(self, state: EnvState, action: jax.Array) -> tuple[EnvState, Step]:
         """The step alone; the caller resets where `done` (the trainer does it for all envs at
-        once, and only on steps where some episode ended: see jtroac.train.reset_finished)."""
+        once, and only on steps where some episode ended: see jtroac.program.reset_finished)."""
         inner = step_keeping_types(self.env, state.inner, action)
         steps = state.steps + 1
         episode_return = state.episode_return + inner.reward

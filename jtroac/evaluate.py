@@ -12,9 +12,9 @@ import dataclasses
 import sys
 from typing import Optional
 
-import jax
-import numpy as np
 import tyro
+
+from jtroac.config import INT32_LIMIT, ConfigError, check
 
 
 @dataclasses.dataclass
@@ -31,47 +31,47 @@ class Args:
     """Solver settings to roll out under, brax or fast (default: the run's own)."""
 
 
-def evaluate(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None):
+def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None):
     """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies; a
-    cli.UsageError for an option that does not fit the run."""
-    from jtroac import checkpoint, cli
-    from jtroac.rundir import checkpoint_dir, config_of
-    from jtroac.train import make_train, stack_agents, unreadable_checkpoint_refused
+    ConfigError (one line) for an option that does not fit the run or a run that cannot be read."""
+    import jax
+    import numpy as np
 
-    saved = cli.saved_run(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
-    if not 0 <= seed < 2**32:
-        raise cli.UsageError(f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
+    from jtroac import checkpoint
+    from jtroac.program import make_train
+    from jtroac.rundir import RunDirError, checkpoint_dir, config_of, read_config
+    from jtroac.sweep import stack
+
+    saved = read_config(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
+    check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
     config, agents = config_of(saved)
     if episodes is not None:
-        if not 1 <= episodes < 2**31:
-            raise cli.UsageError(f"--episodes must be >= 1 and below 2**31 (counted in int32), got {episodes}")
+        check(1 <= episodes < INT32_LIMIT, f"--episodes must be >= 1 and below 2**31 (counted in int32), got {episodes}")
         config = dataclasses.replace(config, eval_episodes=episodes)
     if physics is not None:
-        cli.check_physics(physics, config.env)
         config = dataclasses.replace(config, physics=physics)
-    mngr = checkpoint.manager(run_dir, read_only=True)
+    mngr = checkpoint.manager(checkpoint_dir(run_dir), read_only=True)
     step = checkpoint.latest(mngr)
     if step is None:
-        raise FileNotFoundError(f"RUN_DIR {run_dir}: no checkpoint in {checkpoint_dir(run_dir)} (the run saved none: "
-                                "it was trained with --checkpoint-every 0, or stopped before its first)")
-    trainer = make_train(config)
-    _, hparams = stack_agents(agents)
-    states = jax.eval_shape(jax.vmap(trainer.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
-    with unreadable_checkpoint_refused(run_dir, step, option="RUN_DIR", then="evaluate"):
+        raise RunDirError(f"RUN_DIR {run_dir}: no checkpoint in {checkpoint_dir(run_dir)} (the run saved none: "
+                          "it was trained with --checkpoint-every 0, or stopped before its first)")
+    program = make_train(config)
+    _, hparams = stack(agents)
+    states = jax.eval_shape(jax.vmap(program.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
+    try:
         policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
+    except checkpoint.Unreadable as error:
+        raise RunDirError(f"RUN_DIR {run_dir}: {error}; if it is damaged, delete it to evaluate the one before it") from None
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
-    returns = np.asarray(jax.jit(jax.vmap(trainer.evaluate))(policy["actor"], policy["obs_stats"], keys))
+    returns = np.asarray(jax.jit(jax.vmap(program.evaluate))(policy["actor"], policy["obs_stats"], keys))
     return {a.name: returns[i] for i, a in enumerate(agents)}, step
 
 
 def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv, prog="python -m jtroac.evaluate")
-    from jtroac.cli import UsageError
-    from jtroac.train import ResumeError
-
     try:
-        returns, step = evaluate(args.run_dir, args.episodes, args.seed, args.physics)
-    except (UsageError, FileNotFoundError, ResumeError) as error:
+        returns, step = evaluate_run(args.run_dir, args.episodes, args.seed, args.physics)
+    except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     physics = f" under --physics {args.physics}" if args.physics else ""

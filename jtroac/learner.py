@@ -1,4 +1,5 @@
-"""SAC's learner (Haarnoja et al. 2018/2019, as in the official OAC code): losses and one update.
+"""SAC's learner (Haarnoja et al. 2018/2019, as in the official OAC code): one update step,
+composed of the losses of `jtroac.losses`.
 
 Twin critics with Polyak targets, the critic target's lower bound `Q_LB` with `beta_LB`
 (beta_LB = -1 is clipped double-Q), a tanh-Gaussian actor and automatic temperature with
@@ -14,7 +15,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jtroac.config import HParams
+from jtroac import losses
+from jtroac.hparams import HParams
 from jtroac.networks import Actor, Critic, confidence_bound, tanh_gaussian_sample
 
 
@@ -78,13 +80,17 @@ def init(key, nets: Networks, hp: HParams, observation_size: int, action_size: i
 
 
 def critic_target(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams, temperature):
-    """r + gamma (1 - terminated) (Q_LB_target(s', a') - temperature log pi(a'|s')), a' ~ pi(s')."""
+    """The TD target of `losses.critic_target`, with a' ~ pi(s') and the target critics' Q_LB."""
     mu, std = nets.actor.apply(learner.actor_params, batch.next_obs)
     next_action, next_log_prob = tanh_gaussian_sample(key, mu, std)
     q_next = nets.critic.apply(learner.target_critic_params, batch.next_obs, next_action)
-    soft_value = confidence_bound(q_next, hp.beta_lb) - temperature * next_log_prob
-    not_terminal = 1.0 - batch.terminated.astype(jnp.float32)
-    return hp.reward_scale * batch.reward + hp.gamma * not_terminal * soft_value
+    return losses.critic_target(batch.reward, batch.terminated, confidence_bound(q_next, hp.beta_lb), next_log_prob,
+                                temperature, hp.gamma, hp.reward_scale)
+
+
+def _adam_step(adam, grads, opt_state, params):
+    updates, opt_state = adam.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
 
 
 def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> tuple[Learner, Losses]:
@@ -106,38 +112,26 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
     (log_prob, q_actor), actor_pullback = jax.vjp(actor_terms, learner.actor_params)
 
     target_entropy = -float(nets.actor.action_size)
-    entropy_gap = jax.lax.stop_gradient(log_prob + target_entropy)
-
-    def temperature_loss(log_temperature):
-        return -jnp.mean(log_temperature * entropy_gap)
-
-    loss_temperature, temperature_grad = jax.value_and_grad(temperature_loss)(learner.log_temperature)
-
-    def step(adam, grads, opt_state, params):
-        updates, opt_state = adam.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state
-
-    log_temperature, temperature_opt = step(
+    loss_temperature, temperature_grad = jax.value_and_grad(losses.temperature_loss)(
+        learner.log_temperature, log_prob, target_entropy)
+    log_temperature, temperature_opt = _adam_step(
         _adam(hp.lr_temperature), temperature_grad, learner.temperature_opt, learner.log_temperature
     )
     temperature = jax.lax.stop_gradient(jnp.exp(log_temperature))
 
-    # actor loss: mean(temperature log pi(a|s) - Q_LB(s, a)), a ~ pi(s), with the current critics
-    loss_actor = jnp.mean(temperature * log_prob - q_actor)
-    (actor_grads,) = actor_pullback((jnp.full_like(log_prob, temperature / log_prob.size),
-                                     jnp.full_like(q_actor, -1.0 / q_actor.size)))
+    loss_actor, actor_cotangents = jax.value_and_grad(losses.actor_loss, argnums=(0, 1))(log_prob, q_actor, temperature)
+    (actor_grads,) = actor_pullback(actor_cotangents)
 
-    target = jax.lax.stop_gradient(critic_target(nets, learner, batch, k_target, hp, temperature))
+    target = critic_target(nets, learner, batch, k_target, hp, temperature)
 
     def critic_loss(params):
-        q = nets.critic.apply(params, batch.obs, batch.action)  # [B, 2]
-        # one MSE per critic, summed (rlkit's qf1_loss + qf2_loss)
-        return jnp.sum(jnp.mean((q - target[:, None]) ** 2, axis=0))
+        return losses.critic_loss(nets.critic.apply(params, batch.obs, batch.action), target)
 
     loss_critic, critic_grads = jax.value_and_grad(critic_loss)(learner.critic_params)
 
-    actor_params, actor_opt = step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
-    critic_params, critic_opt = step(_adam(hp.lr_critic), critic_grads, learner.critic_opt, learner.critic_params)
+    actor_params, actor_opt = _adam_step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
+    critic_params, critic_opt = _adam_step(_adam(hp.lr_critic), critic_grads, learner.critic_opt,
+                                           learner.critic_params)
     target_critic_params = optax.incremental_update(critic_params, learner.target_critic_params, hp.tau)
     learner = Learner(
         actor_params=actor_params,
@@ -148,11 +142,11 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
         critic_opt=critic_opt,
         temperature_opt=temperature_opt,
     )
-    losses = Losses(
+    step_losses = Losses(
         critic=loss_critic,
         actor=loss_actor,
         temperature_loss=loss_temperature,
         entropy=-jnp.mean(log_prob),
         temperature=temperature,
     )
-    return learner, losses
+    return learner, step_losses

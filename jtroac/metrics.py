@@ -1,4 +1,4 @@
-"""On-device accumulators of what the paper measures, per agent and per epoch (DESIGN.md).
+"""On-device accumulators of what the paper measures, per agent and per epoch.
 
 Counted only for exploration steps (after warm-up): action histograms over 41 fixed bins
 on [-1, 1], boundary counts (|a| > 0.95), the discontinuity cost of consecutive actions
@@ -12,9 +12,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jtroac.config import HISTOGRAM_BINS
 from jtroac.exploration import Exploration
 
-HISTOGRAM_BINS = 41
 BOUNDARY = 0.95
 
 

@@ -7,16 +7,16 @@
 - discontinuity-ENV.png: mean discontinuity cost per epoch (Figure 5);
 - line-search-ENV.png: how often TROAC accepts each j, and its fallback rate over training.
 Agents are grouped by their name without the seed, so grid points plot as their own curves.
+The figures go to RUN_DIR/figures/ unless --out names another folder (needed for several runs).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import re
 import sys
 from collections import defaultdict
+from typing import Optional
 
 import matplotlib
 
@@ -26,59 +26,13 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import tyro  # noqa: E402
 
-from jtroac.paths import file_in_the_way  # noqa: E402
+from jtroac.config import group_of  # noqa: E402
+from jtroac.rundir import Run, RunDirError, figures_dir, file_in_the_way, read_run  # noqa: E402
 
 COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
 SHADES = {"sac": "Blues", "oac": "Oranges", "troac": "Greens"}  # for several grid points of one algorithm
 LINE_STYLES = ("-", "--", ":", "-.")
-# What a run directory holds once its first epoch is logged, and the figures read of each.
-RUN_FILES = ("config.json", "metrics.csv", "histograms.npz")
-METRIC_COLUMNS = ("epoch", "agent", "algo", "env_steps", "eval_return", "discontinuity_cost", "fallback_fraction")
-HISTOGRAMS = ("agents", "algos", "bin_edges", "action_histogram", "j_histogram")
-
-
-class RunFilesError(ValueError):
-    """Run files that can be read but hold not what the figures need (a run of another tool, or
-    one that has logged no epoch yet)."""
-
-
-@dataclasses.dataclass
-class Run:
-    env: str
-    metrics: pd.DataFrame
-    histograms: dict
-
-
-def read_metrics(run_dir: str) -> pd.DataFrame:
-    """metrics.csv, with each agent's group (its name without the seed) as a column."""
-    metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))
-    missing = [c for c in METRIC_COLUMNS if c not in metrics.columns]
-    if missing:
-        raise RunFilesError(f"its metrics.csv lacks the column{'s' * (len(missing) > 1)} {', '.join(missing)}")
-    if metrics.empty:
-        raise RunFilesError("its metrics.csv logs no epoch yet")
-    metrics["group"] = metrics["agent"].map(group_of)
-    return metrics
-
-
-def load_run(run_dir: str) -> Run:
-    with open(os.path.join(run_dir, "config.json")) as f:
-        manifest = json.load(f)
-    config = manifest.get("config") if isinstance(manifest, dict) else None
-    if not isinstance(config, dict) or not isinstance(config.get("env"), str):
-        raise RunFilesError("its config.json names no environment: it was not written by python -m jtroac.train")
-    metrics = read_metrics(run_dir)
-    with np.load(os.path.join(run_dir, "histograms.npz")) as h:
-        missing = [k for k in HISTOGRAMS if k not in h.files]
-        if missing:
-            raise RunFilesError(f"its histograms.npz lacks {', '.join(missing)}")
-        histograms = {k: h[k] for k in h.files}
-    return Run(config["env"], metrics, histograms)
-
-
-def group_of(agent: str) -> str:
-    """The agent's name without its seed: 'troac-alpha0.3-seed2' -> 'troac-alpha0.3'."""
-    return re.sub(r"-seed\d+$", "", agent)
+DPI = 120
 
 
 def styles(groups) -> dict[str, dict]:
@@ -151,7 +105,8 @@ def plot_actions(env: str, runs: list[Run], out: str) -> str:
     dims = next(iter(density.values())).shape[0]
     cols = min(dims, 4)
     rows = -(-dims // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.5 * cols, 2.8 * rows), squeeze=False)
+    # at least 7 inches wide: one action dimension (pendulum) keeps its legend and title legible
+    fig, axes = plt.subplots(rows, cols, figsize=(max(3.5 * cols, 7.0), 3.0 * rows), squeeze=False)
     centres = (edges[:-1] + edges[1:]) / 2
     style = styles(density)
     for d, ax in enumerate(axes.flat):
@@ -210,13 +165,13 @@ def save(fig, out: str, name: str) -> str:
     os.makedirs(out, exist_ok=True)
     path = os.path.join(out, name)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
 
 
 def plot_all(run_dirs: list[str], out: str) -> list[str]:
-    return plot_runs([load_run(d) for d in run_dirs], out)
+    return plot_runs([read_run(d) for d in run_dirs], out)
 
 
 def plot_runs(runs: list[Run], out: str) -> list[str]:
@@ -234,37 +189,28 @@ class Args:
 
     run_dirs: tyro.conf.Positional[tuple[str, ...]]
     """Run directories written by python -m jtroac.train."""
-    out: str = "figures"
-    """Folder for the PNGs."""
+    out: Optional[str] = None
+    """Folder for the PNGs; unset (None): RUN_DIR/figures of the one run given (needed for several runs)."""
 
 
 def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv, prog="python -m jtroac.plot")
-    if not args.run_dirs:
-        print("error: give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]", file=sys.stderr)
+    try:
+        if not args.run_dirs:
+            raise RunDirError("give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]")
+        if args.out is None and len(args.run_dirs) > 1:
+            raise RunDirError("--out is needed with several run directories: name one folder for their figures")
+        out = figures_dir(args.run_dirs[0]) if args.out is None else args.out
+        if not out.strip():
+            raise RunDirError(f"--out must name a directory for the figures, got {out!r}")
+        existing = file_in_the_way(out)
+        if existing is not None:
+            raise RunDirError(f"--out {out}: {existing} is a file, not a directory for the figures")
+        runs = [read_run(d) for d in args.run_dirs]
+    except RunDirError as error:
+        print(f"error: {error}", file=sys.stderr)
         return 2
-    if not args.out.strip():
-        print(f"error: --out must name a directory for the figures, got {args.out!r}", file=sys.stderr)
-        return 2
-    existing = file_in_the_way(args.out)
-    if existing is not None:
-        print(f"error: --out {args.out}: {existing} is a file, not a directory for the figures", file=sys.stderr)
-        return 2
-    runs = []
-    for d in args.run_dirs:
-        missing = [name for name in RUN_FILES if not os.path.exists(os.path.join(d, name))]
-        if missing:
-            print(f"error: {d} is not a run directory with metrics (no {', '.join(missing)})", file=sys.stderr)
-            return 2
-        try:
-            runs.append(load_run(d))
-        except RunFilesError as error:
-            print(f"error: {d}: {error}", file=sys.stderr)
-            return 2
-        except (OSError, ValueError, KeyError) as error:  # a damaged file: JSON, CSV or npz
-            print(f"error: {d}: its run files cannot be read ({type(error).__name__}: {error})", file=sys.stderr)
-            return 2
-    for path in plot_runs(runs, args.out):
+    for path in plot_runs(runs, out):
         print(path)
     return 0
 

@@ -1,8 +1,15 @@
-"""The run directory: config.json, metrics.csv (one row per epoch and agent), histograms.npz.
+"""The run directory, written and read in one place.
 
-Written after every epoch, so a run that stops early keeps everything up to its last epoch.
-Each file is written whole to a temporary file and renamed over the old one, so a run killed
-mid-write (SIGKILL, a machine taken back) leaves the previous epoch's files intact to resume from.
+    config.json     the static config, every agent, the options, versions, devices, date, XLA_FLAGS
+    metrics.csv     one row per epoch and agent
+    histograms.npz  per-epoch action and line-search histograms, stacked over epochs
+    checkpoints/    orbax checkpoints (jtroac.checkpoint)
+    figures/        what jtroac.plot draws, unless told otherwise
+
+Files are written after every epoch, so a run that stops early keeps everything up to its last
+epoch; each is written whole to a temporary file and renamed over the old one, so a run killed
+mid-write (SIGKILL, a machine taken back) leaves the previous epoch's files intact to resume
+from. Reading needs no JAX (jtroac.plot starts without it); what reads checkpoints imports it.
 """
 
 from __future__ import annotations
@@ -11,20 +18,34 @@ import csv
 import dataclasses
 import datetime
 import json
+import math
 import os
 
-import jax
 import numpy as np
 
-from jtroac.metrics import HISTOGRAM_BINS
+from jtroac.config import HISTOGRAM_BINS, Config, ConfigError, group_of
 
+CONFIG, METRICS, HISTOGRAMS = "config.json", "metrics.csv", "histograms.npz"
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
 PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
+# Per-epoch timing columns of metrics.csv: the only ones that differ between identical runs.
+TIMING = ("epoch_seconds", "train_seconds", "eval_seconds", "compile_seconds", "env_steps_per_s")
+# What the figures read of each file.
+METRIC_COLUMNS = ("epoch", "agent", "algo", "env_steps", "eval_return", "discontinuity_cost", "fallback_fraction")
+HISTOGRAM_KEYS = ("agents", "algos", "bin_edges", "action_histogram", "j_histogram")
+
+
+class RunDirError(ConfigError):
+    """A run directory that cannot be used as asked: one line that names it."""
 
 
 def checkpoint_dir(run_dir: str) -> str:
-    """The run directory's folder of orbax checkpoints (jtroac.checkpoint), absolute, as orbax needs."""
+    """The run directory's folder of orbax checkpoints, absolute, as orbax needs."""
     return os.path.abspath(os.path.join(run_dir, "checkpoints"))
+
+
+def figures_dir(run_dir: str) -> str:
+    return os.path.join(run_dir, "figures")
 
 
 def write_atomically(path: str, write, binary: bool = False):
@@ -35,49 +56,74 @@ def write_atomically(path: str, write, binary: bool = False):
     os.replace(tmp, path)
 
 
-def hparams_dict(hparams) -> dict:
-    return {k: np.asarray(v).item() for k, v in dataclasses.asdict(hparams).items()}
+def file_in_the_way(out: str) -> str | None:
+    """The file that `out`, a directory to create or write into, is or lies below; None if none."""
+    existing = os.path.abspath(out)
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    return None if os.path.isdir(existing) else existing
 
 
-def config_of(saved: dict):
-    """The run's static Config and its agents, from its config.json as read (cli.saved_run)."""
-    from jtroac.cli import Agent
-    from jtroac.config import Config, HParams
+# ---- writing ---------------------------------------------------------------------------------
 
-    fields = dict(saved["config"])
-    fields["hidden"] = tuple(fields["hidden"])
-    agents = [Agent(a["name"], a["algo"], a["seed"], HParams(**a["hparams"])) for a in saved["agents"]]
-    return Config(**fields), agents
+
+def manifest(config: Config, agents, extra: dict | None = None) -> dict:
+    """config.json's content: what a run is, and where and how it ran."""
+    import jax
+
+    return {
+        "config": dataclasses.asdict(config),
+        "agents": [{"name": a.name, "algo": a.algo, "seed": a.seed, "hparams": a.hparams.as_dict()} for a in agents],
+        "jax": jax.__version__,
+        "devices": [str(d) for d in jax.devices()],
+        "device_kind": jax.devices()[0].device_kind,  # "NVIDIA H200"; the names above are "cuda:0"
+        "date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),  # of this invocation
+        # Two GPU runs of one config agree bit for bit under --xla_gpu_deterministic_ops and not
+        # without (docs/usage.md, "Reproducibility"), so a run says how it was compiled.
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        **(extra or {}),
+    }
+
+
+def epoch_rows(agents, epoch: int, env_steps: int, timing: dict, summaries: dict) -> list[dict]:
+    """One flat row per agent: every scalar of the summaries, boundary fractions per dimension."""
+    rows = []
+    per_dim = np.asarray(summaries["boundary_fraction_per_dim"])
+    for i, agent in enumerate(agents):
+        row = {"epoch": epoch, "agent": agent.name, "algo": agent.algo, "seed": agent.seed, "env_steps": env_steps}
+        row.update(timing)
+        for key, value in summaries.items():
+            value = np.asarray(value)
+            if value.ndim == 1:  # scalars per agent; the histograms go to histograms.npz
+                row[key] = value[i].item()
+        for d in range(per_dim.shape[1]):
+            row[f"boundary_fraction_dim{d}"] = per_dim[i, d].item()
+        rows.append(row)
+    return rows
 
 
 class RunWriter:
-    def __init__(self, out: str, config, agents, extra: dict | None = None, resume_epoch: int | None = None):
+    """The host loop's callback that keeps the run directory: config.json at the start, then
+    metrics.csv and histograms.npz after every epoch."""
+
+    def __init__(self, out: str, config: Config, agents, extra: dict | None = None, resume_epoch: int | None = None):
         """A new run directory, or with resume_epoch the existing one cut back to that many epochs."""
         self.out = out
         self.agents = agents
-        self.metrics_path = os.path.join(out, "metrics.csv")
+        self.metrics_path = os.path.join(out, METRICS)
         self.arrays = {name: [] for name in PER_EPOCH_ARRAYS}
         self.columns, self.rows = None, []
         os.makedirs(out, exist_ok=True)
-        manifest = {
-            "config": dataclasses.asdict(config),
-            "agents": [
-                {"name": a.name, "algo": a.algo, "seed": a.seed, "hparams": hparams_dict(a.hparams)} for a in agents
-            ],
-            "jax": jax.__version__,
-            "devices": [str(d) for d in jax.devices()],
-            "device_kind": jax.devices()[0].device_kind,  # "NVIDIA H200"; the names above are "cuda:0"
-            "date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),  # of this invocation
-            # Two GPU runs of one config agreed bit for bit under --xla_gpu_deterministic_ops and
-            # not without (an H200: README, "Reproducibility"), so a run says how it was compiled.
-            "xla_flags": os.environ.get("XLA_FLAGS", ""),
-            **(extra or {}),
-        }
-        write_atomically(os.path.join(out, "config.json"), lambda f: json.dump(manifest, f, indent=2))
+        content = manifest(config, agents, extra)
+        write_atomically(os.path.join(out, CONFIG), lambda f: json.dump(content, f, indent=2))
         if resume_epoch is not None:
             self._cut_back(resume_epoch)
         elif os.path.exists(self.metrics_path):
             os.remove(self.metrics_path)
+
+    def __call__(self, record):
+        """An epoch's record from the host loop (jtroac.loop.EpochRecord)."""
+        self.write_epoch(record.rows, record.summaries)
 
     def _cut_back(self, epochs: int):
         """Drops what epochs after the checkpoint wrote: the resumed run writes them again."""
@@ -88,7 +134,7 @@ class RunWriter:
                 self.rows = [r for r in reader if int(r["epoch"]) < epochs]
         if self.columns:
             self._write_metrics()
-        path = os.path.join(self.out, "histograms.npz")
+        path = os.path.join(self.out, HISTOGRAMS)
         if os.path.exists(path):
             saved = np.load(path)
             for name in PER_EPOCH_ARRAYS:
@@ -103,7 +149,7 @@ class RunWriter:
         for name in PER_EPOCH_ARRAYS:
             self.arrays[name].append(np.asarray(summaries[name]))
         write_atomically(
-            os.path.join(self.out, "histograms.npz"),
+            os.path.join(self.out, HISTOGRAMS),
             lambda f: np.savez(
                 f,
                 agents=np.array([a.name for a in self.agents]),
@@ -123,18 +169,196 @@ class RunWriter:
         write_atomically(self.metrics_path, write)
 
 
-def epoch_rows(agents, epoch: int, env_steps: int, timing: dict, summaries: dict) -> list[dict]:
-    """One flat row per agent: every scalar of the summaries, boundary fractions per dimension."""
-    rows = []
-    per_dim = np.asarray(summaries["boundary_fraction_per_dim"])
-    for i, agent in enumerate(agents):
-        row = {"epoch": epoch, "agent": agent.name, "algo": agent.algo, "seed": agent.seed, "env_steps": env_steps}
-        row.update(timing)
-        for key, value in summaries.items():
-            value = np.asarray(value)
-            if value.ndim == 1:  # scalars per agent; the histograms go to histograms.npz
-                row[key] = value[i].item()
-        for d in range(per_dim.shape[1]):
-            row[f"boundary_fraction_dim{d}"] = per_dim[i, d].item()
-        rows.append(row)
-    return rows
+# ---- reading ---------------------------------------------------------------------------------
+
+
+def read_config(run_dir: str, option: str = "--resume") -> dict:
+    """config.json of a run made by jtroac's trainer; errors name the directory as `option` gave it."""
+    path = os.path.join(run_dir, CONFIG)
+    if not os.path.exists(path):
+        raise RunDirError(f"{option} {run_dir}: not a run directory (no {CONFIG})")
+    try:
+        with open(path) as f:
+            run = json.load(f)
+    except (OSError, ValueError) as error:
+        raise RunDirError(f"{option} {run_dir}: {CONFIG} cannot be read ({error})") from None
+    if not isinstance(run, dict) or not {"config", "agents"} <= run.keys() or not isinstance(run["config"], dict):
+        raise RunDirError(f"{option} {run_dir}: {CONFIG} was not written by python -m jtroac.train "
+                          "(it lacks the run's config and agents)")
+    if not isinstance(run["agents"], list) or not run["agents"]:
+        raise RunDirError(f"{option} {run_dir}: {CONFIG} lists no agents")
+    return run
+
+
+def config_of(saved: dict):
+    """The run's static Config and its agents, from its config.json as read (read_config)."""
+    from jtroac.hparams import HParams
+    from jtroac.sweep import Agent
+
+    fields = dict(saved["config"])
+    fields["hidden"] = tuple(fields["hidden"])
+    agents = [Agent(a["name"], a["algo"], a["seed"], HParams(**a["hparams"])) for a in saved["agents"]]
+    return Config(**fields), agents
+
+
+def has_metrics(run_dir: str) -> bool:
+    return os.path.exists(os.path.join(run_dir, METRICS))
+
+
+def read_metrics(run_dir: str):
+    """metrics.csv as a DataFrame, with each agent's group (its name without the seed) as a column;
+    RunDirError where it holds not what the figures need."""
+    import pandas as pd
+
+    metrics = pd.read_csv(os.path.join(run_dir, METRICS))
+    missing = [c for c in METRIC_COLUMNS if c not in metrics.columns]
+    if missing:
+        raise RunDirError(f"{run_dir}: its {METRICS} lacks the column{'s' * (len(missing) > 1)} {', '.join(missing)}")
+    if metrics.empty:
+        raise RunDirError(f"{run_dir}: its {METRICS} logs no epoch yet")
+    metrics["group"] = metrics["agent"].map(group_of)
+    return metrics
+
+
+def learning_metrics(run_dir: str):
+    """metrics.csv without the TIMING columns: what two runs of one config share."""
+    import pandas as pd
+
+    return pd.read_csv(os.path.join(run_dir, METRICS)).drop(columns=list(TIMING))
+
+
+def read_histograms(run_dir: str) -> dict:
+    with np.load(os.path.join(run_dir, HISTOGRAMS)) as h:
+        missing = [k for k in HISTOGRAM_KEYS if k not in h.files]
+        if missing:
+            raise RunDirError(f"{run_dir}: its {HISTOGRAMS} lacks {', '.join(missing)}")
+        return {k: h[k] for k in h.files}
+
+
+@dataclasses.dataclass
+class Run:
+    """What the figures draw of one run directory."""
+
+    env: str
+    metrics: object  # pandas.DataFrame
+    histograms: dict
+
+
+def read_run(run_dir: str) -> Run:
+    """The run's env, metrics and histograms; RunDirError, naming the directory, where they are
+    missing, unreadable (a damaged JSON, CSV or npz) or not what the figures need."""
+    missing = [name for name in (CONFIG, METRICS, HISTOGRAMS) if not os.path.exists(os.path.join(run_dir, name))]
+    if missing:
+        raise RunDirError(f"{run_dir} is not a run directory with metrics (no {', '.join(missing)})")
+    try:
+        saved = read_config(run_dir, option="RUN_DIR")
+        if not isinstance(saved["config"].get("env"), str):
+            raise RunDirError(f"{run_dir}: its {CONFIG} names no environment: it was not written by "
+                              "python -m jtroac.train")
+        return Run(saved["config"]["env"], read_metrics(run_dir), read_histograms(run_dir))
+    except RunDirError:
+        raise
+    except (OSError, ValueError, KeyError) as error:
+        raise RunDirError(f"{run_dir}: its run files cannot be read ({type(error).__name__}: {error})") from None
+
+
+# ---- checkpoints and resuming ------------------------------------------------------------------
+
+
+def has_checkpoints(run_dir: str) -> bool:
+    """Whether the checkpoint folder holds anything (complete or not: the loop tells)."""
+    path = checkpoint_dir(run_dir)
+    return os.path.isdir(path) and bool(os.listdir(path))
+
+
+def latest_checkpoint(run_dir: str) -> tuple[int, bool] | None:
+    """(epochs done, whether it holds the replay buffers) of the latest complete checkpoint, if any."""
+    if not os.path.isdir(checkpoint_dir(run_dir)):
+        return None
+    from jtroac import checkpoint
+
+    mngr = checkpoint.manager(checkpoint_dir(run_dir), read_only=True)
+    try:
+        step = checkpoint.latest(mngr)
+        return None if step is None else (step, checkpoint.restore_meta(mngr, step)["with_buffer"])
+    finally:
+        mngr.close()
+
+
+def progress(run_dir: str) -> tuple[int, bool | None]:
+    """(epochs done, whether the checkpoint that holds them keeps the replay buffers; None: no
+    checkpoint holds them). The epochs are the latest checkpoint's; for a run directory without
+    checkpoints (brought back from another machine without them), those its metrics.csv logged."""
+    latest = latest_checkpoint(run_dir)
+    if latest is not None:
+        return latest
+    if not has_metrics(run_dir):
+        return 0, None
+    import pandas as pd
+
+    return int(pd.read_csv(os.path.join(run_dir, METRICS), usecols=["epoch"])["epoch"].nunique()), None
+
+
+def check_not_a_file(out: str, option: str = "--out"):
+    """A directory to create or write into must not be a file, or lie below one."""
+    existing = file_in_the_way(out)
+    if existing is not None:
+        raise RunDirError(f"{option} {out}: {existing} is a file, not a directory")
+
+
+def check_fresh(out: str):
+    """A new run must not land on another run: its checkpoints would be mixed with the new run's,
+    and its metrics.csv overwritten. Nor on a file."""
+    check_not_a_file(out)
+    if has_checkpoints(out):
+        raise RunDirError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
+                          "or choose another --out")
+    if has_metrics(out):
+        raise RunDirError(f"--out {out} already holds a run (its {METRICS}): choose another --out, or delete it")
+
+
+def check_has_checkpoint(run_dir: str):
+    """A run to continue needs a checkpoint (the loop then checks that one is complete)."""
+    if not has_checkpoints(run_dir):
+        raise RunDirError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
+                          "or stopped before its first), so it cannot continue")
+
+
+# Fields a resumed run may change: a longer --steps continues the same run for more epochs.
+RESUMABLE_CHANGES = {"total_steps"}
+
+
+def config_option(field: str) -> str:
+    """The option that sets a Config field, for messages."""
+    return {"total_steps": "--steps", "k_max": "--K (its largest for TROAC)"}.get(field, "--" + field.replace("_", "-"))
+
+
+def check_resumable(run_dir: str, config: Config, agents):
+    """Stops with the differing options when the run in run_dir was not made with this config."""
+    from jtroac.hparams import option
+    from jtroac.sweep import GRID, IGNORED
+
+    saved = read_config(run_dir)
+    differences = []
+    for key, value in dataclasses.asdict(config).items():
+        old = saved["config"].get(key)
+        old = tuple(old) if isinstance(old, list) else old
+        if key not in RESUMABLE_CHANGES and old != value:
+            differences.append(f"{config_option(key)} {old} -> {value}")
+    old_steps = saved["config"]["total_steps"]
+    if config.total_steps < old_steps:
+        differences.append(f"--steps {old_steps} -> {config.total_steps} (a resumed run may be lengthened, not cut)")
+    old_agents = {a["name"]: a["hparams"] for a in saved["agents"]}
+    new_agents = {a.name: a.hparams.as_dict() for a in agents}
+    if list(old_agents) != list(new_agents):
+        differences.append(f"agents {list(old_agents)} -> {list(new_agents)}")
+    else:
+        for agent in agents:  # the fields its algorithm ignores may change: they change nothing
+            ignored = {field for name in IGNORED[agent.algo] for field in GRID[name]}
+            old = old_agents[agent.name]
+            for key, value in new_agents[agent.name].items():
+                if key not in ignored and not math.isclose(old[key], value, rel_tol=1e-6):
+                    differences.append(f"{agent.name} {option(key)} {old[key]:g} -> {value:g}")
+    if differences:  # once each: --lr sets three fields
+        raise RunDirError(f"--resume {run_dir}: the config differs from the run's: "
+                          f"{'; '.join(dict.fromkeys(differences))}")

@@ -2,18 +2,23 @@
 
 All leaves of the training state and the hyperparameters carry the agent axis first, so one
 NamedSharding over a 1-D mesh ('agents') shards them all; agents never communicate, so XLA
-runs each device's agents independently. Several hosts join with jax.distributed (see cli).
+runs each device's agents independently. Several hosts join with jax.distributed when the
+usual variables (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID) are set.
 """
 
 from __future__ import annotations
+
+import os
 
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jtroac.config import ConfigError
 
-class ShardingError(ValueError):
-    pass
+
+class ShardingError(ConfigError):
+    """Agents that cannot be spread evenly over the devices."""
 
 
 def agent_sharding(num_agents: int) -> NamedSharding:
@@ -43,3 +48,25 @@ def gather(tree):
 
         return multihost_utils.process_allgather(tree, tiled=True)
     return jax.device_get(tree)
+
+
+def several_hosts() -> bool:
+    """Whether the usual variables (a coordinator address and a process count) join hosts."""
+    return bool(os.environ.get("JAX_COORDINATOR_ADDRESS") and os.environ.get("JAX_NUM_PROCESSES"))
+
+
+def check_one_out(given: bool):
+    """Hosts that run one sweep write one run directory: each would stamp its own default name."""
+    if several_hosts() and not given:
+        raise ConfigError("--out is needed when several hosts run (JAX_COORDINATOR_ADDRESS and JAX_NUM_PROCESSES "
+                          "are set): give every host the same directory, on a filesystem they share")
+
+
+def initialize_distributed():
+    """Joins several hosts when the usual variables are set (see several_hosts)."""
+    if several_hosts():
+        jax.distributed.initialize(
+            coordinator_address=os.environ["JAX_COORDINATOR_ADDRESS"],
+            num_processes=int(os.environ["JAX_NUM_PROCESSES"]),
+            process_id=int(os.environ.get("JAX_PROCESS_ID", "0")),
+        )

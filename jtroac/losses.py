@@ -1,0 +1,31 @@
+"""SAC's losses (Haarnoja et al. 2018/2019, as in the official OAC code), as pure functions of
+their inputs. `jtroac.learner` composes them into one update step."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def critic_target(reward, terminated, next_q_lb, next_log_prob, temperature, gamma, reward_scale):
+    """r + gamma (1 - terminated) (Q_LB_target(s', a') - temperature log pi(a'|s')), a' ~ pi(s').
+    Bootstrapped through a time limit; only a true termination stops it."""
+    not_terminal = 1.0 - terminated.astype(jnp.float32)
+    soft_value = next_q_lb - temperature * next_log_prob
+    return reward_scale * reward + gamma * not_terminal * soft_value
+
+
+def critic_loss(q, target):
+    """One mean squared TD error per critic, summed (rlkit's qf1_loss + qf2_loss): q [B, 2], target [B]."""
+    return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(target)[:, None]) ** 2, axis=0))
+
+
+def actor_loss(log_prob, q_lb, temperature):
+    """mean(temperature log pi(a|s) - Q_LB(s, a)), a ~ pi(s), with the current critics."""
+    return jnp.mean(temperature * log_prob - q_lb)
+
+
+def temperature_loss(log_temperature, log_prob, target_entropy):
+    """-mean(log_temperature (log pi(a|s) + target_entropy)): the temperature rises while the
+    policy's entropy is below the target (-|A|), and falls while it is above."""
+    return -jnp.mean(log_temperature * jax.lax.stop_gradient(log_prob + target_entropy))

@@ -1,0 +1,114 @@
+"""The agents of a sweep: algorithms x grid points x seeds, named, and stacked on one axis.
+
+Every agent of a run is one slice of the same compiled program; what sets it apart is its
+seed and its HParams. Agents are named by the algorithm, the grid values that vary among
+them and the seed (`troac-beta_ub4.66-K5-seed0`); a field an algorithm ignores neither
+names it nor multiplies it (SAC appears once per seed in a delta grid).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+from jtroac.config import ALGOS, Config, check, group_of
+from jtroac.hparams import HParams
+
+# Grid name -> HParams field(s) it sets. The names are the command line's options (`--K`, `--lr`).
+GRID = {
+    "delta": ("delta",),
+    "beta_ub": ("beta_ub",),
+    "beta_lb": ("beta_lb",),
+    "alpha": ("alpha",),
+    "K": ("max_backtracks",),
+    "gamma": ("gamma",),
+    "tau": ("tau",),
+    "lr": ("lr_actor", "lr_critic", "lr_temperature"),
+    "reward_scale": ("reward_scale",),
+}
+# Grid names that do not change an algorithm's behaviour, so are left out of its agents' names.
+IGNORED = {"sac": {"delta", "beta_ub", "alpha", "K"}, "oac": {"alpha", "K"}, "troac": set()}
+SEED_LIMIT = 2**32  # seeds are 32-bit PRNG keys
+
+
+@dataclasses.dataclass(frozen=True)
+class Agent:
+    name: str  # ALGO, the grid point's varied values, then -seedN
+    algo: str
+    seed: int
+    hparams: HParams
+
+    @property
+    def group(self) -> str:
+        """The algorithm and grid point its seeds share: the name without `-seedN`."""
+        return group_of(self.name)
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def make_agents(algos=("troac",), seeds: int = 1, seed: int = 0, **grid) -> list[Agent]:
+    """Every algorithm x grid point x seed as an Agent, validated. `grid` maps the names of GRID
+    to a value or a tuple of values (`delta=(5.0, 23.53)`); agent i of a grid point has seed
+    `seed + i`, so an agent draws the same random numbers alone or in a sweep."""
+    algos = (algos,) if isinstance(algos, str) else tuple(algos)
+    check(bool(algos), f"--algo needs at least one of {', '.join(ALGOS)}")
+    for algo in algos:
+        check(algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)}, got {algo!r}")
+    check(len(set(algos)) == len(algos), f"--algo lists an algorithm twice: {' '.join(algos)}")
+    check(seeds >= 1, f"--seeds must be >= 1, got {seeds}")
+    check(0 <= seed and seed + seeds <= SEED_LIMIT,
+          f"--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got {seed}")
+    unknown = sorted(set(grid) - set(GRID))
+    check(not unknown, f"unknown grid option {', '.join(unknown)}: the grid options are {', '.join(GRID)}")
+    values = {name: _values(name, grid[name]) for name in GRID if name in grid}
+    varied = [name for name, vals in values.items() if len(vals) > 1]
+    result: dict[str, Agent] = {}
+    for algo in algos:
+        for combo in itertools.product(*values.values()):
+            point = dict(zip(values, combo))
+            fields = {field: v for name, v in point.items() for field in GRID[name]}
+            hp = HParams.create(algo, **fields)
+            label = "".join(f"-{name}{point[name]:g}" for name in varied if name not in IGNORED[algo])
+            for i in range(seeds):
+                name = f"{algo}{label}-seed{seed + i}"
+                result.setdefault(name, Agent(name, algo, seed + i, hp))
+    return list(result.values())
+
+
+def _values(name: str, given) -> tuple:
+    """A grid option's values as a tuple, each once, each printing apart in agent names."""
+    vals = tuple(given) if isinstance(given, (tuple, list)) else (given,)
+    check(bool(vals), f"{_option(name)} needs at least one value")
+    labels = [f"{v:g}" if not isinstance(v, str) else v for v in vals]
+    for i, label in enumerate(labels):  # agent names print values with :g (6 significant digits)
+        check(label not in labels[:i], f"{_option(name)} lists values that name one agent "
+              f"({vals[labels.index(label)]!r} and {vals[i]!r} both print as {label}): give each value once, "
+              "differing within 6 significant digits")
+    return vals
+
+
+def largest_k(agents: list[Agent]) -> int:
+    """The j histogram's size (Config.k_max) these agents need: the largest K of those that
+    search (TROAC's); without any, Config's default, so that a K that SAC and OAC ignore
+    changes nothing."""
+    return max((int(a.hparams.max_backtracks) for a in agents if bool(a.hparams.line_search)),
+               default=Config.k_max)
+
+
+def check_fits(config: Config, agents: list[Agent]):
+    """The agents can share config's program: the j histogram holds every searching agent's K."""
+    needed = largest_k(agents)
+    check(needed <= config.k_max or not any(bool(a.hparams.line_search) for a in agents),
+          f"an agent's K ({needed}) exceeds config.k_max ({config.k_max}): the j histogram needs k_max >= K")
+
+
+def stack(agents: list[Agent]):
+    """Per-agent PRNG keys (from each agent's own seed) and hyperparameters, stacked on axis 0."""
+    import jax
+    import jax.numpy as jnp
+
+    keys = jnp.stack([jax.random.PRNGKey(a.seed) for a in agents])
+    hp = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[a.hparams.as_arrays() for a in agents])
+    return keys, hp
