@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import time
@@ -20,26 +21,53 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jtroac.config import ALGOS
-from jtroac.envs import ENVS, MJX_ENVS
-from jtroac.rundir import write_atomically
+import jtroac
 
-# Brax's hopper settings (brax/training/agents/sac README and its published config).
+# Brax's hopper settings (brax/training/agents/sac README and its published config), as Brax's
+# SAC trainer takes them. jtroac's side of the same run is its preset "brax-hopper"
+# (jtroac.PRESETS), which hopper_settings checks against these.
 BRAX_HOPPER = dict(num_envs=128, batch_size=512, grad_updates_per_step=64, discounting=0.997,
                    learning_rate=6e-4, reward_scaling=30.0, min_replay_size=8192, normalize_observations=True)
 
 
 def jtroac_settings(brax: dict) -> dict:
-    """jtroac's options for the same run as Brax's settings `brax`."""
+    """jtroac's options (jtroac_args' settings) for the same run as Brax's settings `brax`."""
     return dict(num_envs=brax["num_envs"], utd=brax["grad_updates_per_step"] / brax["num_envs"],
                 batch=brax["batch_size"], warmup=brax["min_replay_size"], gamma=brax["discounting"],
                 lr=brax["learning_rate"], reward_scale=brax["reward_scaling"],
                 normalize_observations=brax.get("normalize_observations", False))
 
 
+def preset_settings(name: str) -> dict:
+    """jtroac_args' settings of one of jtroac's presets (jtroac.PRESETS): its Config fields and
+    hyperparameters, less the run's length, which the benchmark sets (--epoch-steps)."""
+    preset = jtroac.PRESETS[name]
+    renamed = {"batch_size": "batch"}  # jtroac_args' name
+    config = {renamed.get(k, k): v for k, v in preset.config.items() if k not in ("total_steps", "epoch_steps")}
+    return {**config, **preset.hparams}
+
+
+def same_setting(a, b) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool):
+        return a is b
+    return isinstance(a, (int, float)) and isinstance(b, (int, float)) and math.isclose(a, b, rel_tol=1e-9)
+
+
+def hopper_settings() -> dict:
+    """jtroac's side of the runs at Brax's hopper settings: the preset brax-hopper, checked to be
+    the run that BRAX_HOPPER gives Brax's trainer, so that the two cannot drift apart."""
+    ours, brax = preset_settings("brax-hopper"), jtroac_settings(BRAX_HOPPER)
+    differ = [k for k in dict.fromkeys([*brax, *ours]) if not same_setting(ours.get(k), brax.get(k))]
+    if differ:
+        raise ValueError("jtroac's preset brax-hopper is not the run of Brax's BRAX_HOPPER: "
+                         + "; ".join(f"{k}: {ours.get(k)!r} against {brax.get(k)!r}" for k in differ))
+    return ours
+
+
 def time_steady(step, carry, *, repeats: int = 1):
     """step(carry, key) -> carry, jitted. Returns (seconds of the first call: compilation and one
-    run; seconds of one steady call, after a second call that settles weak types: DESIGN.md)."""
+    run; seconds of one steady call). A second call comes first, untimed: the first call's outputs
+    may differ in weak types from its inputs, and then the second compiles again."""
     start = time.perf_counter()
     carry = jax.block_until_ready(step(carry, jax.random.PRNGKey(1)))
     first_call_s = time.perf_counter() - start
@@ -69,13 +97,12 @@ VARIANTS = ("none", "every step", "on demand", "one vmap", "brax wrappers")
 
 def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: str = "none") -> dict:
     """Env steps/s with random actions in a jitted lax.scan (no learner), the env stepped as
-    `variant` (VARIANTS) says. "on demand" is the trainer's path now (jtroac.train.reset_finished:
+    `variant` (VARIANTS) says. "on demand" is the trainer's path now (jtroac.program.reset_finished:
     a cond, skipped on steps where no episode ended)."""
-    from jtroac.envs import AutoReset, make_env, step_keeping_types
-    from jtroac.train import reset_finished
+    step_keeping_types, reset_finished = jtroac.envs.step_keeping_types, jtroac.program.reset_finished
 
-    raw = make_env(env_name, physics)
-    env = AutoReset(raw, 1000)
+    raw = jtroac.envs.make_env(env_name, physics)
+    env = jtroac.envs.AutoReset(raw, 1000)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)[None]  # [1 agent, batch]
     if variant == "none":
         state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys).inner
@@ -147,29 +174,28 @@ def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) ->
 
 def jtroac_args(env_name: str, algos: str, seeds: int, num_envs: int, utd: float, batch: int, epoch_steps: int,
                 warmup: int, physics: str = "brax", epochs: int = 3, **hp):
-    """jtroac's parsed options for these settings: (config, agents)."""
-    from jtroac import cli
-
-    argv = ["--algo", algos, "--seeds", str(seeds), "--env", env_name, "--num-envs", str(num_envs), "--utd", str(utd),
-            "--batch-size", str(batch), "--epoch-steps", str(epoch_steps), "--steps", str(epochs * epoch_steps),
+    """jtroac's parsed options for these settings: (config, agents). `algos`: comma-separated,
+    as the parts' labels name them; the trainer takes them space-separated."""
+    argv = ["--algo", *algos.split(","), "--seeds", str(seeds), "--env", env_name, "--num-envs", str(num_envs),
+            "--utd", str(utd), "--batch-size", str(batch), "--epoch-steps", str(epoch_steps), "--steps", str(epochs * epoch_steps),
             "--warmup", str(warmup), "--physics", physics, "--checkpoint-every", "0"]
     for name, value in hp.items():
         flag = "--" + name.replace("_", "-")
         if value is not False:  # a False switch is the default: no flag
             argv += [flag] if value is True else [flag, str(value)]
-    args = cli.parse(argv)
-    return cli.config(args), cli.agents(args)
+    args = jtroac.cli.parse(argv)
+    agents = jtroac.cli.agents(args)
+    return jtroac.cli.config(args, agents), agents
 
 
 def jtroac_run(env_name: str, algos: str, seeds: int, label: str, compiler_options: dict | None = None,
                **settings) -> dict:
     """jtroac's trainer; env steps/s (all agents) over the epochs after the first, training only
     (evaluation is timed apart, as Brax's training/sps leaves it out). compiler_options: XLA's,
-    for jtroac's programs only (jtroac.train.prepare)."""
-    from jtroac.train import train
-
+    for jtroac's programs only (jtroac.compile_epoch)."""
     config, agents = jtroac_args(env_name, algos, seeds, **settings)
-    rows = train(config, agents, log=lambda line: print("  ", line, flush=True), compiler_options=compiler_options)
+    rows = jtroac.train_agents(config, agents, log=lambda line: print("  ", line, flush=True),
+                               compiler_options=compiler_options)
     steady = [r for r in rows if r["epoch"] > 0 and r["agent"] == rows[0]["agent"]]
     seconds = np.mean([r["train_seconds"] for r in steady])
     updates = np.mean([r["gradient_steps"] for r in steady])
@@ -203,16 +229,16 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
     only the epoch's wall time is reported."""
     from jax.profiler import ProfileData
 
-    from jtroac.train import prepare
-
     config, agents = jtroac_args(env_name, algos, seeds, **{**settings, "epochs": 2})
     if config.warmup > config.epoch_steps:
         raise ValueError(f"profile: warm-up ({config.warmup}) must end within the first epoch ({config.epoch_steps})")
-    # Each phase says when it starts: the sixth session's profile hung with no output, the GPU idle.
+    # Each phase says when it starts, so that a profile that hangs (one did, with no output and
+    # the GPU idle) shows where.
     say = lambda *what: print(f"  profile {label}:", *what, flush=True)
     say("compiling, then the warm-up epoch")
     start = time.perf_counter()
-    prepared = prepare(config, agents, evaluation=False)  # no evaluation: a compile less of the MJX rollout
+    # no evaluation: a compile less of the MJX rollout
+    prepared = jtroac.compile_epoch(config, agents, evaluation=False)
     states = jax.block_until_ready(prepared.train_steps(prepared.states, prepared.hparams, jnp.int32(0)))
     say(f"warm-up done after {time.perf_counter() - start:.1f} s; starting the trace")
     # Device events are all the summary reads: no Python tracing and critical host events only
@@ -239,15 +265,13 @@ def profile_run(env_name: str, algos: str, seeds: int, label: str, trace_dir: st
 
 
 def op_phases(hlo_text: str) -> dict[str, str]:
-    """The phase of a vector step (jtroac.train.PHASES, its named scopes) each instruction of a
+    """The phase of a vector step (jtroac.program.PHASES, its named scopes) each instruction of a
     compiled program comes from, read from its metadata's op_name (for example
     `jit(train_steps)/while/body/closed_call/vmap(physics)/vmap()/add`: the outermost phase named;
     "other" for the scan's own bookkeeping and random keys). An instruction without metadata (XLA
     leaves some out) takes the phase most of its fused computation's instructions have, if it is
     a fusion, else its operands' (instructions inside fused computations launch nothing)."""
-    from jtroac.train import PHASES
-
-    phase = re.compile(r"(?:^|[/(])(" + "|".join(PHASES) + r")(?=[/)]|$)")
+    phase = re.compile(r"(?:^|[/(])(" + "|".join(jtroac.program.PHASES) + r")(?=[/)]|$)")
     instruction = re.compile(r"^\s*(?:ROOT )?%?([\w.-]+) = ")
     phases, computations, calls, operands, computation = {}, {}, {}, {}, None
     for line in hlo_text.splitlines():
@@ -332,12 +356,10 @@ def kernel_summary(profile, wall_s: float, vector_steps: int, top: int = 12, pha
 
 def explore_all_candidates(q_ub, mu, std, *, delta, alpha, max_backtracks, line_search, k_max: int):
     """The same (mean, j) as jtroac.exploration.explore, from all k_max + 1 candidates in one
-    batched critic call instead of a while_loop (the alternative issue 4 asks to measure).
+    batched critic call instead of a while_loop: the alternative that part search measures.
     k_max (static) must be at least max_backtracks (traced), as Config.k_max is."""
-    from jtroac.exploration import optimistic_shift
-
     q_mu, grad = jax.value_and_grad(q_ub)(mu)
-    shift = optimistic_shift(grad, std, delta)
+    shift = jtroac.exploration.optimistic_shift(grad, std, delta)
     j = jnp.arange(k_max + 1)
     candidates = mu + (alpha ** j.astype(mu.dtype))[:, None] * shift
     moved = jnp.any(candidates != mu, axis=-1)  # as explore: a candidate equal to mu is refused
@@ -354,16 +376,12 @@ def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> li
     """TROAC's search alone for `states` states of one agent: the while_loop against all
     candidates at once, with an untrained critic (most states accept early) and with a UCB
     that rejects every candidate (K + 1 critic calls for every state: the worst case)."""
-    from jtroac.config import preset
-    from jtroac.envs import make_env
-    from jtroac.exploration import explore
-    from jtroac.learner import init as learner_init, make_networks
-    from jtroac.networks import confidence_bound
+    explore, confidence_bound = jtroac.exploration.explore, jtroac.networks.confidence_bound
 
-    env = make_env(env_name)
-    nets = make_networks((256, 256), env.action_size)
-    hp = preset("troac", max_backtracks=k).as_arrays()
-    learner = learner_init(jax.random.PRNGKey(0), nets, hp, env.observation_size, env.action_size)
+    env = jtroac.envs.make_env(env_name)
+    nets = jtroac.learner.make_networks((256, 256), env.action_size)
+    hp = jtroac.HParams.create("troac", max_backtracks=k).as_arrays()
+    learner = jtroac.learner.init(jax.random.PRNGKey(0), nets, hp, env.observation_size, env.action_size)
     results = []
     for case in ("untrained critic", "every candidate rejected"):
         penalty = 0.0 if case == "untrained critic" else 1e6
@@ -404,23 +422,21 @@ def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> li
 
 def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 1000) -> dict:
     """jtroac's gradient step alone (sample from a full 1M buffer, update, Polyak), `agents`
-    vmapped, in a jitted lax.scan: DESIGN.md's floor is 0.108 ms (1 agent), 0.281 ms (15)."""
-    from jtroac import buffer as replay
-    from jtroac import learner as learner_lib
-    from jtroac.config import preset
-    from jtroac.envs import AutoReset, make_env
+    vmapped, in a jitted lax.scan: what the gradient steps cost without any acting."""
+    replay, learner_lib = jtroac.buffer, jtroac.learner
 
-    env = AutoReset(make_env(env_name), 1000)
+    env = jtroac.envs.AutoReset(jtroac.envs.make_env(env_name), 1000)
     obs_size, act_size = env.observation_size, env.action_size
     nets = learner_lib.make_networks((256, 256), act_size)
-    hp = jax.tree_util.tree_map(lambda x: jnp.stack([x] * agents), preset("troac").as_arrays())
+    troac = jtroac.HParams.create("troac").as_arrays()
+    hp = jax.tree_util.tree_map(lambda x: jnp.stack([x] * agents), troac)
 
     def init(key):
         k_learner, k_data = jax.random.split(key)
         o, a = jax.random.normal(k_data, (2, 1_000_000, obs_size)), jnp.tanh(jax.random.normal(k_data, (1_000_000, act_size)))
         data = learner_lib.Batch(o[0], a, o[0, :, 0], o[1], o[1, :, 0] > 2.0)
         buffer = replay.add(replay.init(jax.tree_util.tree_map(lambda x: x[0], data), 1_000_000), data)
-        return learner_lib.init(k_learner, nets, preset("troac").as_arrays(), obs_size, act_size), buffer
+        return learner_lib.init(k_learner, nets, troac, obs_size, act_size), buffer
 
     learners, buffers = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), agents))
 
@@ -497,7 +513,7 @@ MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {', '.join(PARTS)}")
-    parser.add_argument("--env", default="hopper", choices=ENVS)
+    parser.add_argument("--env", default="hopper", choices=jtroac.ENVS)
     parser.add_argument("--epoch-steps", type=int, default=12800,
                         help="env steps per agent per timed epoch at Brax's settings (128 envs)")
     parser.add_argument("--paper-epoch-steps", type=int, default=1000,
@@ -510,18 +526,18 @@ def main(argv=None):
                              "in order (one per process keeps one hang from taking the other)")
     parser.add_argument("--xla-regimes", default=",".join(XLA_REGIMES),
                         help=f"comma-separated, of {', '.join(XLA_REGIMES)}: the runs part xla times under each "
-                             "XLA setting (fewer for a short lease)")
+                             "XLA setting (fewer for a shorter benchmark)")
     parser.add_argument("--out", default="bench-out")
-    parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid): before a lease")
+    parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid), run nothing")
     args = parser.parse_args(argv)
     parts = [p for p in args.parts.split(",") if p]
     unknown = sorted(set(parts) - set(PARTS))
     if unknown:
         parser.error(f"--parts: unknown {', '.join(unknown)}; choose from {', '.join(PARTS)}")
     needs_mjx = [p for p in parts if p in MJX_PARTS]
-    if needs_mjx and args.env not in MJX_ENVS:
+    if needs_mjx and args.env not in jtroac.config.MJX_ENVS:
         parser.error(f"--env {args.env}: parts {', '.join(needs_mjx)} run Brax's trainer or MJX's solver settings; "
-                     f"choose --env from {', '.join(MJX_ENVS)}")
+                     f"choose --env from {', '.join(jtroac.config.MJX_ENVS)}")
 
     def choices_of(option, value, choices):
         chosen = [r for r in value.split(",") if r]
@@ -532,7 +548,8 @@ def main(argv=None):
 
     profile_regimes = choices_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
     xla_regimes = choices_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
-    algos = choices_of("--algos", args.algos, ALGOS)  # before the Brax run that comes first, not after it
+    algos = choices_of("--algos", args.algos, jtroac.ALGOS)  # before the Brax run that comes first, not after it
+    brax_like = hopper_settings()  # jtroac's side of Brax's hopper settings, checked before anything runs
     if args.check:
         return 0
     os.makedirs(args.out, exist_ok=True)
@@ -542,7 +559,6 @@ def main(argv=None):
     brax_paper = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
                       reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
     paper = dict(jtroac_settings(brax_paper), epochs=2)
-    brax_like = jtroac_settings(BRAX_HOPPER)
 
     def record(result, *vs):
         """vs: names of baselines of this run; the result gets its ratio to each."""
@@ -550,9 +566,10 @@ def main(argv=None):
         result["ratios"] = {name: result["env_steps_per_s"] / baselines[name] for name in vs if name in baselines}
         results.append(result)
         print(json.dumps(result), flush=True)
-        # renamed into place: a stage stopped at its limit mid-write keeps the records before
-        write_atomically(os.path.join(args.out, "bench.json"), lambda f: json.dump(results, f, indent=2))
-        write_atomically(os.path.join(args.out, "bench.md"), lambda f: f.write(markdown(results) + "\n"))
+        # renamed into place: a benchmark killed mid-write (at a time limit, say) keeps the records before
+        write = jtroac.rundir.write_atomically
+        write(os.path.join(args.out, "bench.json"), lambda f: json.dump(results, f, indent=2))
+        write(os.path.join(args.out, "bench.md"), lambda f: f.write(markdown(results) + "\n"))
         return result
 
     def baseline(name, result, *vs):

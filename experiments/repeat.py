@@ -27,8 +27,7 @@ import sys
 import numpy as np
 import pandas as pd
 
-from jtroac import cli
-from jtroac.train import learning_metrics
+import jtroac
 
 DETERMINISTIC_OPS = "--xla_gpu_deterministic_ops=true"
 
@@ -47,7 +46,7 @@ def differences(first: str, second: str) -> dict:
     """What differs between two run directories of one config: `same` (bool), `rows`, and where
     they differ: `first_difference` (epoch, agent, column and both values), `columns` and
     `histograms` (names)."""
-    a, b = learning_metrics(first), learning_metrics(second)
+    a, b = jtroac.learning_metrics(first), jtroac.learning_metrics(second)
     if list(a.columns) != list(b.columns) or len(a) != len(b):  # a finding too, if one the comparison cannot locate
         return {"same": False, "rows": len(a), "rows_of_the_second": len(b), "first_difference": None,
                 "columns": sorted(set(a.columns) ^ set(b.columns)), "histograms": []}
@@ -64,6 +63,11 @@ def differences(first: str, second: str) -> dict:
         histograms = [k for k in names if k not in ha.files or k not in hb.files or not same_array(ha[k], hb[k])]
     return {"same": not columns and not histograms, "rows": len(a), "first_difference": first_difference,
             "columns": columns, "histograms": histograms}
+
+
+def options_among(argv, options) -> list[str]:
+    """Which of `options` argv gives (`--option VALUE` or `--option=VALUE`), in argv's order."""
+    return [name for name in (arg.split("=", 1)[0] for arg in argv) if name in options]
 
 
 def summary(result: dict) -> str:
@@ -96,16 +100,17 @@ def main(argv=None) -> int:
     if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)} (the trainer's options go after --)")
     train_args = args.train_args[1:] if args.train_args[:1] == ["--"] else args.train_args
-    if cli.options_among(train_args, ("--out", "--resume")):
+    if options_among(train_args, ("--out", "--resume")):
         parser.error("the trainer's --out and --resume are this script's to set")
-    try:
-        parsed = cli.parse(train_args + ["--out", os.path.join(args.out, "run-1")])
-        cli.config(parsed), cli.agents(parsed)
-        if cli.time_limit_s(parsed.time_limit) is not None:
-            raise cli.UsageError("--time-limit stops each run after the epoch that ends past it, so two runs "
-                                 "would stop at different epochs: repeat.py compares whole runs; drop it")
-        cli.check_not_a_file(args.out)
-    except cli.UsageError as error:
+    try:  # the trainer's options, validated as the trainer does, before either run
+        parsed = jtroac.cli.parse(train_args + ["--out", os.path.join(args.out, "run-1")])
+        jtroac.cli.config(parsed, jtroac.cli.agents(parsed))
+        if jtroac.cli.time_limit_s(parsed) is not None:
+            raise jtroac.ConfigError("--time-limit stops each run after the epoch that ends past it, so two runs "
+                                     "would stop at different epochs: repeat.py compares whole runs; drop it")
+        jtroac.loop.check_options(parsed.checkpoint_every, None, parsed.checkpoint_buffer)
+        jtroac.rundir.check_not_a_file(args.out)
+    except jtroac.ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     if args.check:
@@ -117,7 +122,7 @@ def main(argv=None) -> int:
     if args.deterministic_ops:
         env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {DETERMINISTIC_OPS}".strip()
     runs = [os.path.join(args.out, f"run-{i}") for i in (1, 2)]
-    for run in runs:  # this script's own runs from an earlier try (a stage cut short): made again
+    for run in runs:  # this script's own runs from an earlier try (an invocation cut short): made again
         shutil.rmtree(run, ignore_errors=True)
     codes = [subprocess.run([sys.executable, "-m", "jtroac.train", *train_args, "--out", run], env=env).returncode
              for run in runs]
