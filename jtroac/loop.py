@@ -97,18 +97,16 @@ def what_is_kept(run_dir: str | None, resumable_hint: bool = True) -> str:
     return where + (f": {how_to_continue(run_dir)}" if resumable_hint else "")
 
 
-def _restore(mngr, run_dir: str, step: int, states):
-    """The checkpoint after `step` epochs in place of `states` (freed first: two full states with
-    their replay buffers may not fit on the device)."""
+def _restore(mngr, run_dir: str, step: int, like):
+    """The checkpoint after `step` epochs, shaped like `like` (checkpoint.abstract of the initial
+    state, which the caller frees first: two full states with their buffers may not fit)."""
     try:
         meta = checkpoint.restore_meta(mngr, step)
-        difference = checkpoint.layout_difference(meta, states)
+        difference = checkpoint.layout_difference(meta, like)
         if difference is not None:
             raise RunDirError(f"--resume {run_dir}: the checkpoint after epoch {step} holds another state than "
                               f"this version of jtroac trains ({difference}); continue it with the version that "
                               "wrote it")
-        like = checkpoint.abstract(states)
-        states = None
         return checkpoint.restore_state(mngr, step, like)
     except checkpoint.Unreadable as error:
         raise RunDirError(f"--resume {run_dir}: {error}; if it is damaged, delete it to resume from the one "
@@ -172,7 +170,8 @@ def train_agents(
     # resume frees it before reading.
     compiled = compiled._replace(states=None)
     if resume:
-        states = _restore(mngr, run_dir, start_epoch, states)
+        like, states = checkpoint.abstract(states), None
+        states = _restore(mngr, run_dir, start_epoch, like)
         log(f"resumed from the checkpoint after epoch {start_epoch}")
     # Several hosts share one run directory: the first alone writes its files (orbax's checkpoints
     # take every process, each saving its own shards).

@@ -62,7 +62,7 @@ def by_env(runs: list[Run]) -> dict[str, list[Run]]:
 def curves(runs: list[Run], column: str) -> dict[str, pd.DataFrame]:
     """{group: table of env_steps x (run, agent)} for one metric, over all runs of an environment.
     Each run's agents are columns of their own, also where two runs share an agent's name (two
-    leases that both began at --seed 0): averaged into one, their spread would not show."""
+    runs that both began at --seed 0): averaged into one, their spread would not show."""
     frame = pd.concat([r.metrics.assign(run=i) for i, r in enumerate(runs)])
     return {g: d.pivot_table(index="env_steps", columns=["run", "agent"], values=column)
             for g, d in frame.groupby("group")}

@@ -251,11 +251,13 @@ def read_run(run_dir: str) -> Run:
     if missing:
         raise RunDirError(f"{run_dir} is not a run directory with metrics (no {', '.join(missing)})")
     try:
-        saved = read_config(run_dir, option="RUN_DIR")
-        if not isinstance(saved["config"].get("env"), str):
+        with open(os.path.join(run_dir, CONFIG)) as f:
+            saved = json.load(f)
+        config = saved.get("config") if isinstance(saved, dict) else None
+        if not isinstance(config, dict) or not isinstance(config.get("env"), str):
             raise RunDirError(f"{run_dir}: its {CONFIG} names no environment: it was not written by "
                               "python -m jtroac.train")
-        return Run(saved["config"]["env"], read_metrics(run_dir), read_histograms(run_dir))
+        return Run(config["env"], read_metrics(run_dir), read_histograms(run_dir))
     except RunDirError:
         raise
     except (OSError, ValueError, KeyError) as error:
