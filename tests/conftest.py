@@ -1,8 +1,8 @@
 """Shared test setup: experiments/ on the import path (for the tests of bench.py and
 reproduce.py); XLA's CPU optimisations lowered; one persistent compilation cache for the whole
-session, so that the tests and CLI subprocesses that compile the same programs (those of a
+test run, so that the tests and CLI subprocesses that compile the same programs (those of a
 second or more: JAX's threshold) compile each once, shared by pytest-xdist's workers; and the
-MJX smoke runs started with the session, their tests last."""
+MJX smoke runs started with the test run, their tests last."""
 
 import atexit
 import importlib.metadata
@@ -29,7 +29,7 @@ FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_
 if tuple(int(part) for part in importlib.metadata.version("jaxlib").split(".")[:2]) < (0, 11):
     FAST_COMPILE += " --xla_cpu_use_fusion_emitters=false"
 os.environ.setdefault("XLA_FLAGS", FAST_COMPILE)
-# A fresh directory per session, removed at its end; set before jax is imported, and inherited
+# A fresh directory per test run, removed at its end; set before jax is imported, and inherited
 # by the subprocesses the tests start.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jtroac-test-jax-cache-")
@@ -47,7 +47,7 @@ smoke_runs = []  # the processes this process started
 
 def start_smoke_runs(test_ids):
     """Starts the MJX smoke runs, once, if any of their tests is among `test_ids`. Called where
-    the tests to run are first known and the session lasts longest: after collection without
+    the tests to run are first known and the test run lasts longest: after collection without
     xdist, and in xdist's controller (not a worker) when a worker has collected."""
     if smoke_runs or not any(SMOKE_FILE in test_id for test_id in test_ids):
         return
@@ -57,7 +57,7 @@ def start_smoke_runs(test_ids):
 
 
 def pytest_collection_modifyitems(items):
-    # The MJX smoke tests only wait for training processes started with the session (below):
+    # The MJX smoke tests only wait for training processes started with the test run (below):
     # last, they let those minutes of MJX compilation overlap every other test.
     items.sort(key=lambda item: item.path.name == SMOKE_FILE)  # a stable sort keeps the rest in order
 
@@ -79,6 +79,6 @@ def pytest_xdist_node_collection_finished(node, ids):
 def pytest_sessionfinish(session):
     if is_xdist_worker(session.config):
         return
-    for process in smoke_runs:  # still running only if the session stopped early
+    for process in smoke_runs:  # still running only if the test run stopped early
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)

@@ -3,6 +3,7 @@
 import pytest
 from jax.profiler import ProfileData
 
+import jtroac
 from bench import kernel_summary, markdown, op_phases  # experiments/ is on the path: conftest.py
 
 # Two vector steps on one GPU stream: loop_fusion 3 us twice, gemm 1 us once; an "XLA Ops" line
@@ -108,13 +109,39 @@ def test_kernel_summary_attributes_kernel_time_to_phases_through_hlo_ops():
 def test_every_phase_of_a_vector_step_is_named_in_the_compiled_program():
     from bench import jtroac_args
 
-    from jtroac.train import PHASES, prepare
-
     config, agents = jtroac_args("pendulum", "troac", 1, num_envs=2, utd=1, batch=8, epoch_steps=4, warmup=2, epochs=1)
-    phases = op_phases(prepare(config, agents, evaluation=False).train_steps.as_text())
-    counts = {phase: list(phases.values()).count(phase) for phase in PHASES}
+    phases = op_phases(jtroac.compile_epoch(config, agents, evaluation=False).train_steps.as_text())
+    counts = {phase: list(phases.values()).count(phase) for phase in jtroac.program.PHASES}
     assert all(counts.values()), counts
     assert counts["learner"] > counts["physics"]  # the critics' and actor's updates are most of the program
+
+
+def test_jtroac_args_makes_one_agent_per_algorithm_and_seed_of_the_sweep():
+    from bench import jtroac_args
+
+    config, agents = jtroac_args("pendulum", "sac,oac,troac", 5, num_envs=2, utd=1, batch=8, epoch_steps=4,
+                                 warmup=2, epochs=3, gamma=0.997, normalize_observations=True)
+    assert [a.name for a in agents] == [f"{algo}-seed{seed}" for algo in ("sac", "oac", "troac") for seed in range(5)]
+    assert (config.num_envs, config.batch_size, config.epoch_steps, config.total_steps) == (2, 8, 4, 12)
+    assert config.normalize_observations and agents[0].hparams.gamma == 0.997
+
+
+def test_jtroac_runs_at_brax_hopper_settings_are_the_preset_and_cannot_drift_from_brax(monkeypatch):
+    import bench
+
+    settings = bench.hopper_settings()
+    config, agents = bench.jtroac_args("hopper", "sac", 1, epoch_steps=128_000, epochs=12, **settings)
+    assert config == jtroac.preset_config("brax-hopper")
+    hp = agents[0].hparams
+    assert (hp.gamma, hp.lr_actor, hp.lr_critic, hp.reward_scale) == (0.997, 6e-4, 6e-4, 30.0)
+    # Brax's trainer takes BRAX_HOPPER: a preset that no longer matches it is refused, even by --check
+    monkeypatch.setattr(bench, "BRAX_HOPPER", dict(bench.BRAX_HOPPER, discounting=0.99, min_replay_size=4096))
+    message = ("preset brax-hopper is not the run of Brax's BRAX_HOPPER: warmup: 8192 against 4096; "
+               "gamma: 0.997 against 0.99")
+    with pytest.raises(ValueError, match=message):
+        bench.hopper_settings()
+    with pytest.raises(ValueError, match=message):
+        bench.main(["--check"])
 
 
 def test_every_ceiling_variant_steps_the_env_and_an_unknown_one_is_refused():
@@ -217,7 +244,7 @@ def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, 
         bench.main([*options, "--out", str(tmp_path / "b")])
     assert stopped.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
-    with pytest.raises(SystemExit) as stopped:  # --check refuses them too: it validates before a lease
+    with pytest.raises(SystemExit) as stopped:  # --check refuses them too: it validates before anything runs
         bench.main([*options, "--out", str(tmp_path / "b"), "--check"])
     assert stopped.value.code == 2 and message in capsys.readouterr().err
     assert bench.main(["--out", str(tmp_path / "b"), "--check"]) == 0 and not (tmp_path / "b").exists()

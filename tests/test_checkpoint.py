@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-import logging
 import os
 import re
 import shutil
@@ -17,14 +16,19 @@ import pandas as pd
 import pytest
 
 from jtroac import checkpoint
-from jtroac.cli import Agent
-from jtroac.config import Config, preset
+from jtroac.rundir import checkpoint_dir
+from jtroac.sweep import Agent
+from jtroac.config import Config
+from jtroac.hparams import HParams
 from jtroac.envs import Pendulum
-from jtroac.evaluate import evaluate
-from jtroac.train import Diverged, learning_metrics, main, silence_abandoned_reads, train, what_is_kept
+from jtroac.evaluate import evaluate_run as evaluate
+from jtroac.loop import Diverged, what_is_kept
+from jtroac.loop import train_agents as train
+from jtroac.rundir import learning_metrics
+from jtroac.train import main
 
 RUN = [
-    "--algo", "sac,troac", "--env", "pendulum", "--steps", "6000", "--epoch-steps", "2000", "--warmup", "500",
+    "--algo", "sac", "troac", "--env", "pendulum", "--steps", "6000", "--epoch-steps", "2000", "--warmup", "500",
     "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "50", "--eval-episodes", "2",
     "--checkpoint-every", "1",
 ]
@@ -39,7 +43,7 @@ def cli(*args, **kwargs):
 @pytest.mark.slow
 def test_a_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
     whole, killed = tmp_path / "whole", tmp_path / "killed"
-    # The reference first, so that the victim loads its programs from the session's compilation
+    # The reference first, so that the victim loads its programs from the test run's compilation
     # cache instead of compiling them beside it (about 7 % of the test's CPU time here).
     reference = cli(*RUN, "--out", str(whole))
     output = reference.communicate(timeout=300)[0]
@@ -105,7 +109,7 @@ SMALL = ["--env", "pendulum", "--steps", "400", "--epoch-steps", "200", "--warmu
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("small") / "run"
-    assert main(["--algo", "sac,troac", *SMALL, "--out", str(out)]) == 0
+    assert main(["--algo", "sac", "troac", *SMALL, "--out", str(out)]) == 0
     return out
 
 
@@ -176,7 +180,7 @@ def test_a_damaged_latest_checkpoint_is_named_in_one_line(small_run, tmp_path, c
     from jtroac import checkpoint
 
     run = shutil.copytree(small_run, tmp_path / "run")
-    latest = checkpoint.latest(checkpoint.manager(str(run), read_only=True))
+    latest = checkpoint.latest(checkpoint.manager(checkpoint_dir(run), read_only=True))
     damaged = run / "checkpoints" / str(latest)
     meta = damaged / "meta" / "metadata"
     kept = meta.read_bytes()
@@ -194,14 +198,14 @@ def test_a_damaged_latest_checkpoint_is_named_in_one_line(small_run, tmp_path, c
                         rf"be read \((ValueError|Exception)(: .*)?\); if it is damaged, delete it to resume from the one before "
                         rf"it", err), err
     shutil.rmtree(damaged)
-    assert checkpoint.latest(checkpoint.manager(str(run), read_only=True)) == latest - 1  # the one kept before it
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run), read_only=True)) == latest - 1  # the one kept before it
 
 
 def test_resume_may_extend_the_step_budget(small_run, capsys):
     assert main(["--resume", str(small_run), "--out", str(small_run), "--steps", "600"]) == 0  # its own --out: fine
     metrics = pd.read_csv(small_run / "metrics.csv")
     assert sorted(set(metrics["epoch"])) == [0, 1, 2]
-    assert checkpoint.latest(checkpoint.manager(str(small_run))) == 3
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(small_run))) == 3
     assert json.loads((small_run / "config.json").read_text())["args"]["out"] == str(small_run)
 
 
@@ -232,7 +236,7 @@ def test_evaluate_names_a_damaged_latest_checkpoint_in_one_line(small_run, tmp_p
     from jtroac.evaluate import main as evaluate_main
 
     run = shutil.copytree(small_run, tmp_path / "run")
-    damaged = run / "checkpoints" / str(checkpoint.latest(checkpoint.manager(str(run), read_only=True)))
+    damaged = run / "checkpoints" / str(checkpoint.latest(checkpoint.manager(checkpoint_dir(run), read_only=True)))
     damage(damaged / "policy")
     assert evaluate_main([str(run), "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
@@ -259,9 +263,9 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
         assert capsys.readouterr().err.strip() == f"error: {message}"
     # As if pendulum had a solver: the rollout asks for the physics given, not the run's own.
     asked = []
-    make_env = jtroac.train.make_env
-    monkeypatch.setattr(jtroac.envs, "MJX_ENVS", jtroac.envs.MJX_ENVS + ("pendulum",))
-    monkeypatch.setattr(jtroac.train, "make_env", lambda name, physics: asked.append(physics) or make_env(name))
+    make_env = jtroac.program.make_env
+    monkeypatch.setattr(jtroac.config, "MJX_ENVS", jtroac.config.MJX_ENVS + ("pendulum",))
+    monkeypatch.setattr(jtroac.program, "make_env", lambda name, physics: asked.append(physics) or make_env(name))
     assert evaluate_main([str(small_run), "--episodes", "2", "--physics", "fast"]) == 0
     assert asked and set(asked) == {"fast"}  # the run trained with brax
     assert "under --physics fast" in capsys.readouterr().out
@@ -288,8 +292,8 @@ def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_p
     # a full buffer of 2 agents x 2000 rows x 9 floats: 144 kB raw; what tensorstore's compression
     # leaves of it varies with the jax version's random streams (90 to over 100 kB seen)
     filled = ["--steps", "2000", "--epoch-steps", "2000", "--buffer-size", "2000"]
-    assert main(["--algo", "sac,troac", *SMALL, *filled, "--no-checkpoint-buffer", "--out", str(out)]) == 0
-    assert main(["--algo", "sac,troac", *SMALL, *filled, "--out", str(full)]) == 0
+    assert main(["--algo", "sac", "troac", *SMALL, *filled, "--no-checkpoint-buffer", "--out", str(out)]) == 0
+    assert main(["--algo", "sac", "troac", *SMALL, *filled, "--out", str(full)]) == 0
     size = lambda d: sum(f.stat().st_size for f in (d / "checkpoints").rglob("*") if f.is_file())
     assert size(full) - size(out) > 50_000
     returns, _ = evaluate(str(out))
@@ -308,36 +312,37 @@ class NanPendulum(Pendulum):
 def test_a_run_that_goes_nan_stops_naming_agent_and_epoch_and_keeps_the_last_good_checkpoint(tmp_path):
     config = Config(env="pendulum", total_steps=200, hidden=(8, 8), batch_size=8, buffer_size=400, warmup=50,
                     episode_length=20, epoch_steps=100, eval_episodes=2)
-    agents = [Agent("sac-seed0", "sac", 0, preset("sac")), Agent("troac-seed0", "troac", 0, preset("troac"))]
+    agents = [Agent("sac-seed0", "sac", 0, HParams.create("sac")), Agent("troac-seed0", "troac", 0, HParams.create("troac"))]
     run_dir = str(tmp_path / "nan")
     train(config, agents, run_dir=run_dir, checkpoint_every=1, log=lambda line: None)
-    saved = checkpoint.manager(run_dir)
+    saved = checkpoint.manager(checkpoint_dir(run_dir))
     assert checkpoint.latest(saved) == 2
     longer = dataclasses.replace(config, total_steps=400)
     message = r"agent sac-seed0 produced a non-finite .* in epoch 3 \(metrics.csv epoch 2\).*after epoch 2\) is kept"
     with pytest.raises(Diverged, match=message):
         train(longer, agents, run_dir=run_dir, checkpoint_every=1, resume=True, env=NanPendulum(),
               log=lambda line: None)
-    assert checkpoint.latest(checkpoint.manager(run_dir)) == 2
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run_dir))) == 2
 
 
 def test_the_divergence_message_says_a_checkpoint_without_buffers_cannot_be_resumed(tmp_path):
     config = Config(env="pendulum", total_steps=100, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
                     episode_length=20, epoch_steps=100, eval_episodes=2)
     run_dir = str(tmp_path / "small")
-    train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=run_dir, checkpoint_every=1,
+    train(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=run_dir, checkpoint_every=1,
           checkpoint_buffer=False, log=lambda line: None)
-    mngr = checkpoint.manager(run_dir)
-    assert what_is_kept(mngr) == (
+    assert what_is_kept(run_dir) == (
         "the last good checkpoint (after epoch 1) is kept (without replay buffers: evaluate it with python -m "
         "jtroac.evaluate; it cannot be resumed)")
     assert what_is_kept(None) == "no checkpoint was saved"
     # The checkpoint says what it holds, not the options of the run that stops: one saved with
     # buffers can be resumed, also when the run that stopped was told to save without them.
     full = str(tmp_path / "full")
-    train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=full, checkpoint_every=1,
+    train(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=full, checkpoint_every=1,
           checkpoint_buffer=True, log=lambda line: None)
-    assert what_is_kept(checkpoint.manager(full)) == "the last good checkpoint (after epoch 1) is kept"
+    assert what_is_kept(full, resumable_hint=False) == "the last good checkpoint (after epoch 1) is kept"
+    assert what_is_kept(full) == ("the last good checkpoint (after epoch 1) is kept: continue with python -m "
+                                  f"jtroac.train --resume {full}")
 
 
 class NanObservationPendulum(Pendulum):
@@ -357,20 +362,27 @@ def test_a_non_finite_state_behind_finite_figures_stops_the_run_before_its_check
     message = (r"agent sac-seed0's state \(network weights, replay buffer or environments\) holds a non-finite "
                r"value in epoch 1 \(metrics.csv epoch 0\); stopping: no checkpoint was saved")
     with pytest.raises(Diverged, match=message):
-        train(config, [Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=run_dir, checkpoint_every=1,
+        train(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=run_dir, checkpoint_every=1,
               env=NanObservationPendulum(), log=lambda line: None)
-    assert checkpoint.latest(checkpoint.manager(run_dir)) is None
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run_dir))) is None
     metrics = pd.read_csv(os.path.join(run_dir, "metrics.csv"))  # the epoch's figures, all finite, are kept
     assert len(metrics) == 1 and np.isfinite(metrics[["eval_return", "train_return"]]).all(axis=None)
 
 
-def test_abandoned_reads_are_silenced_by_one_hook_and_one_filter_per_process():
-    silence_abandoned_reads("/runs/a/checkpoints/3")
-    hook, filters = sys.unraisablehook, list(logging.getLogger("asyncio").filters)
-    silence_abandoned_reads("/runs/b/checkpoints/7")  # a second damaged checkpoint: nothing stacks
-    assert sys.unraisablehook is hook and logging.getLogger("asyncio").filters == filters
-    quiet = logging.LogRecord("asyncio", logging.ERROR, "", 0, "Task exception was never retrieved: "
-                              "reading /runs/b/checkpoints/7/state", None, None)
-    loud = logging.LogRecord("asyncio", logging.ERROR, "", 0, "Task exception was never retrieved: "
-                             "reading /runs/c/checkpoints/1/state", None, None)
-    assert not logging.getLogger("asyncio").filter(quiet) and logging.getLogger("asyncio").filter(loud)
+def test_an_interrupt_during_a_save_waits_for_the_save_to_complete(tmp_path, monkeypatch):
+    """Ctrl-C in the middle of a save leaves a whole checkpoint, then stops the run."""
+    config = Config(env="pendulum", total_steps=100, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
+                    episode_length=20, epoch_steps=100, eval_episodes=2)
+    save = checkpoint.ocp.CheckpointManager.save
+
+    def save_interrupted(self, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # delivered while the save is under way
+        return save(self, *args, **kwargs)
+
+    monkeypatch.setattr(checkpoint.ocp.CheckpointManager, "save", save_interrupted)
+    run_dir = str(tmp_path / "r")
+    with pytest.raises(KeyboardInterrupt):
+        train(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=run_dir, checkpoint_every=1,
+              log=lambda line: None)
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run_dir))) == 1
+    assert sorted(os.listdir(checkpoint_dir(run_dir))) == ["1"]  # no temporary directory left

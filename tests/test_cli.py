@@ -10,7 +10,6 @@ import jax
 import numpy as np
 import pandas as pd
 import pytest
-import repeat  # experiments/ is on the path: conftest.py
 
 from jtroac import cli
 from jtroac.train import main
@@ -25,7 +24,7 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
     # read only when the backend starts (already, here): the manifest must record it all the same
     monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_deterministic_ops=true")
-    assert main(["--algo", "sac,troac", "--seeds", "2", "--K", "3", "--out", str(out), *TINY]) == 0
+    assert main(["--algo", "sac", "troac", "--seeds", "2", "--K", "3", "--out", str(out), *TINY]) == 0
     progress = capsys.readouterr().out
     assert "epoch 2/2" in progress and "env steps/s" in progress
 
@@ -73,11 +72,10 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
         (["--num-envs", "1", "--utd", "0.5"], "--num-envs * --utd must be a whole number"),
         (["--steps", "1000", "--epoch-steps", "300"], "--steps must be a multiple of --epoch-steps (300)"),
         (["--physics", "slow"], "--physics must be one of brax, fast"),
-        (["--delta", "abc"], "--delta takes float values separated by commas"),
         (["--time-limit", "60", "--no-checkpoint-buffer"], "--time-limit stops a run to be continued with --resume"),
-        (["--gamma", "0.9999999,0.99999999"], "--gamma lists values that name one agent (0.9999999 and 0.99999999 "
+        (["--gamma", "0.9999999", "0.99999999"], "--gamma lists values that name one agent (0.9999999 and 0.99999999 "
                                               "both print as 1)"),
-        (["--algo", "sac,oac", "--delta", "5,5"], "--delta lists values that name one agent (5.0 and 5.0"),
+        (["--algo", "sac", "oac", "--delta", "5", "5"], "--delta lists values that name one agent (5.0 and 5.0"),
         (["--seed", "-1"], "--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got -1"),
         (["--seed", "4294967295", "--seeds", "2"], "--seed must be in [0, 2**32 - --seeds]"),
         (["--K", "1001"], "--K must be at most 1000"),
@@ -106,21 +104,30 @@ def test_bad_options_give_one_line_errors(options, fragment, capsys, tmp_path):
     assert not os.path.exists(tmp_path / "r")
 
 
+@pytest.mark.parametrize("options", [["--delta", "abc"], ["--delta", "5,,6"], ["--K", "2.5"], ["--steps", "many"]])
+def test_a_value_of_the_wrong_type_is_refused_by_the_parser(options, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--env", "pendulum", *options])
+    assert exit_.value.code == 2
+    assert options[0] in capsys.readouterr().err
+
+
 def test_a_sac_agent_ignores_a_delta_grid(tmp_path):
     from jtroac.cli import agents, parse
 
-    names = [a.name for a in agents(parse(["--algo", "sac,oac", "--delta", "5,10", "--seeds", "2"]))]
+    names = [a.name for a in agents(parse(["--algo", "sac", "oac", "--delta", "5", "10", "--seeds", "2"]))]
     assert names == ["sac-seed0", "sac-seed1", "oac-delta5-seed0", "oac-delta5-seed1", "oac-delta10-seed0", "oac-delta10-seed1"]
 
 
 def test_the_progress_line_averages_seeds_per_algorithm_and_grid_point():
     from jtroac.cli import agents, parse
-    from jtroac.train import progress_line
+    from jtroac.loop import EpochRecord
+    from jtroac.progress import progress_line
 
-    sweep = agents(parse(["--algo", "sac,oac", "--delta", "5,10", "--seeds", "2"]))
+    sweep = agents(parse(["--algo", "sac", "oac", "--delta", "5", "10", "--seeds", "2"]))
     summaries = {"eval_return": np.array([1.0, 3.0, 10.0, 20.0, 100.0, 300.0]),
                  "train_return": np.array([np.nan, np.nan, 1.0, np.nan, 2.0, 4.0])}
-    line = progress_line(0, 3, 1000, sweep, summaries, {"env_steps_per_s": 50.0})
+    line = progress_line(EpochRecord(0, 3, 1000, sweep, summaries, {"env_steps_per_s": 50.0}, []))
     assert line == ("epoch 1/3 | steps 1000 | sac eval 2.0 train nan | oac-delta5 eval 15.0 train 1.0 | "
                     "oac-delta10 eval 200.0 train 3.0 | 50 env steps/s")
 
@@ -168,7 +175,7 @@ def test_a_finished_run_without_checkpoints_is_neither_overwritten_nor_resumed(r
 @pytest.mark.parametrize(
     "content, reason",
     [("{not json", "config.json cannot be read"),
-     ('{"config": {}, "agents": []}', "config.json was not written by python -m jtroac.train")],
+     ('{"config": {}, "agents": [{"name": "sac-seed0"}]}', "config.json was not written by python -m jtroac.train")],
 )
 def test_resume_of_an_unreadable_config_json_is_a_one_line_error(tmp_path, capsys, content, reason):
     (tmp_path / "config.json").write_text(content)
@@ -178,9 +185,9 @@ def test_resume_of_an_unreadable_config_json_is_a_one_line_error(tmp_path, capsy
 
 
 def test_k_max_is_troacs_largest_k_and_ignores_a_k_only_sac_and_oac_are_given():
-    assert cli.config(cli.parse(["--algo", "sac,oac,troac", "--K", "3,7"])).k_max == 7
-    default = cli.config(cli.parse(["--algo", "sac,oac"])).k_max
-    assert cli.config(cli.parse(["--algo", "sac,oac", "--K", "3,7"])).k_max == default
+    assert cli.config(cli.parse(["--algo", "sac", "oac", "troac", "--K", "3", "7"])).k_max == 7
+    default = cli.config(cli.parse(["--algo", "sac", "oac"])).k_max
+    assert cli.config(cli.parse(["--algo", "sac", "oac", "--K", "3", "7"])).k_max == default
 
 
 def test_a_new_run_refuses_a_directory_that_holds_checkpoints(tmp_path, capsys):
@@ -202,12 +209,13 @@ def test_an_out_that_is_a_file_or_below_one_is_a_one_line_error(tmp_path, capsys
 
 
 def test_an_empty_algorithm_list_is_a_one_line_error(capsys):
-    assert main(["--algo", ",", "--env", "pendulum", "--steps", "200", "--warmup", "100"]) == 2
-    assert capsys.readouterr().err.strip() == "error: --algo needs at least one of sac, oac, troac, got ','"
+    assert main(["--algo", "--env", "pendulum", "--steps", "200", "--warmup", "100"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --algo needs at least one of sac, oac, troac"
 
 
 def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoint(tmp_path, capsys):
     from jtroac import checkpoint
+    from jtroac.rundir import checkpoint_dir
 
     run = tmp_path / "r"
     # --epoch-steps defaults to 30 000 and is capped by --steps 200; --checkpoint-every 0, yet the
@@ -217,10 +225,10 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
             "--out", str(run)]
     assert main(args) == 3  # stopped at the time limit, after epoch 1 of 2
     assert "stopping after epoch 1 at the time limit" in capsys.readouterr().out
-    assert checkpoint.latest(checkpoint.manager(str(run))) == 1
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run))) == 1
     assert main(["--resume", str(run), "--steps", "600", "--time-limit", "None"]) == 0  # no limit, still 0
     assert sorted(set(pd.read_csv(run / "metrics.csv")["epoch"])) == [0, 1, 2]
-    assert checkpoint.latest(checkpoint.manager(str(run))) == 3  # a resumed run saves its end: found complete
+    assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run))) == 3  # a resumed run saves its end: found complete
     short = tmp_path / "short"
     assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--hidden", "8", "8", "--batch-size", "8",
                  "--eval-episodes", "2", "--checkpoint-every", "1", "--out", str(short)]) == 0
@@ -236,28 +244,6 @@ def test_a_short_run_can_be_lengthened_and_a_time_limit_always_leaves_a_checkpoi
     assert len(pd.read_csv(short / "metrics.csv")) == 2
 
 
-def test_every_training_command_of_the_readme_is_a_valid_run():
-    # The README's commands are what users paste: each must pass the CLI's checks (a sweep whose
-    # --steps is no multiple of its epochs, say, would be refused). --resume needs a run, --help none.
-    readme = open(os.path.join(os.path.dirname(os.path.dirname(__file__)), "README.md")).read().replace("\\\n", " ")
-    commands = re.findall(r"python3? -m jtroac\.train ([^\n`]*)", readme)
-    runs = [shlex.split(c, comments=True) for c in commands if "--resume" not in c and "--help" not in c]
-    assert len(runs) >= 4
-    for args in runs:
-        parsed = cli.parse(args)
-        assert cli.config(parsed).num_epochs >= 1 and cli.agents(parsed), args
-    repeats = re.findall(r"python3? experiments/repeat\.py ([^\n`]*)", readme)
-    assert repeats
-    for command in repeats:
-        assert repeat.main(["--check", *shlex.split(command, comments=True)]) == 0, command
-
-
-def test_an_option_given_twice_is_read_as_tyro_reads_it_the_last_one():
-    assert cli._given(["--resume", "a", "--steps", "5", "--resume=b"], "--resume") == "b"
-    assert cli._given(["--resume=a", "--resume", "b"], "--resume") == "b"
-    assert cli._given(["--steps", "5"], "--resume") is None
-
-
 def test_several_hosts_need_one_out_directory(monkeypatch, capsys, tmp_path):
     monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "localhost:1234")
     monkeypatch.setenv("JAX_NUM_PROCESSES", "2")
@@ -265,17 +251,21 @@ def test_several_hosts_need_one_out_directory(monkeypatch, capsys, tmp_path):
     err = capsys.readouterr().err.strip()
     assert err == ("error: --out is needed when several hosts run (JAX_COORDINATOR_ADDRESS and JAX_NUM_PROCESSES "
                    "are set): give every host the same directory, on a filesystem they share")
-    assert cli.check_out_for_hosts(cli.parse(["--out", str(tmp_path / "r")])) is None
+    from jtroac import sharding
+
+    assert sharding.check_one_out(given=True) is None
 
 
 def test_only_the_first_of_several_hosts_writes_the_run_files(monkeypatch, tmp_path):
-    from jtroac import train as train_module
-    from jtroac.config import Config, preset
+    from jtroac import loop
+    from jtroac.config import Config
+    from jtroac.hparams import HParams
+    from jtroac.sweep import Agent
 
-    monkeypatch.setattr(train_module, "writes_run_files", lambda: False)  # as on a host other than the first
+    monkeypatch.setattr(loop.jax, "process_index", lambda: 1)  # as on a host other than the first
     config = Config(env="pendulum", total_steps=100, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
                     episode_length=20, epoch_steps=100, eval_episodes=2)
     run_dir = tmp_path / "r"
-    rows = train_module.train(config, [cli.Agent("sac-seed0", "sac", 0, preset("sac"))], run_dir=str(run_dir),
+    rows = loop.train_agents(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=str(run_dir),
                               log=lambda line: None)
     assert len(rows) == 1 and not run_dir.exists()

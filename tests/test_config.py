@@ -1,9 +1,11 @@
-"""The defaults are the paper's Appendix B, and the algorithms are presets of one HParams."""
+"""Config and HParams: the paper's Appendix B by default, validated where they are built; the
+algorithms are presets of one HParams, and published settings are presets of options."""
 
 import pytest
 
 from jtroac import cli
-from jtroac.config import Config, HParams, preset
+from jtroac.config import Config, ConfigError, preset_config
+from jtroac.hparams import HParams
 
 # Appendix B: Table 1 (SAC's), Table 2 (OAC's exploration), Table 3 (TROAC's line search).
 APPENDIX_B = {"delta": 23.5298, "beta_ub": 4.66, "beta_lb": -1.0, "alpha": 0.5, "max_backtracks": 10, "gamma": 0.99,
@@ -31,13 +33,93 @@ def test_the_command_line_defaults_are_the_same():
 @pytest.mark.parametrize("algo, delta, line_search", [("sac", 0.0, False), ("oac", 23.5298, False),
                                                       ("troac", 23.5298, True)])
 def test_each_algorithm_is_a_preset_whose_defining_fields_win(algo, delta, line_search):
-    assert (preset(algo).delta, bool(preset(algo).line_search)) == (delta, line_search)
+    assert (HParams.create(algo).delta, bool(HParams.create(algo).line_search)) == (delta, line_search)
     # A sweep-wide option cannot turn SAC optimistic, nor OAC into a line search, nor TROAC off it.
-    swept = preset(algo, delta=5.0, line_search=not line_search)
+    swept = HParams.create(algo, delta=5.0, line_search=not line_search)
     assert bool(swept.line_search) == line_search
     assert swept.delta == (0.0 if algo == "sac" else 5.0)
 
 
 def test_an_unknown_algorithm_is_named():
     with pytest.raises(ValueError, match="--algo must be one of sac, oac, troac, got 'ppo'"):
-        preset("ppo")
+        HParams.create("ppo")
+
+
+# ---- Config and HParams are validated where they are built, in one line ----------------------
+
+@pytest.mark.parametrize("fields, message", [
+    ({"num_envs": 3, "utd": 0.5}, "--num-envs * --utd must be a whole number >= 1 (gradient steps per vector step), "
+                                  "got 3 * 0.5 = 1.5"),
+    ({"env": "cartpole"}, "--env must be one of hopper, halfcheetah, ant, walker2d, humanoid, pendulum, got 'cartpole'"),
+    ({"env": "pendulum", "physics": "fast"}, "--physics fast sets MJX's solver, and pendulum has none"),
+    ({"total_steps": 1000, "epoch_steps": 300, "warmup": 0}, "--steps must be a multiple of --epoch-steps (300), got 1000"),
+    ({"num_envs": 7, "epoch_steps": 30_000}, "--epoch-steps must be a multiple of --num-envs (7), got 30000"),
+    ({"hidden": (64, 0)}, "--hidden must be positive widths, got (64, 0)"),
+    ({"total_steps": 500}, "--steps must be at least --warmup (10000), got 500"),
+    ({"batch_size": 2**31}, "--batch-size must be below 2**31 (the trainer counts in int32)"),
+])
+def test_a_config_that_cannot_run_is_refused_where_it_is_built(fields, message):
+    with pytest.raises(ConfigError) as error:
+        Config(**fields)
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_defaults_that_follow_other_fields_are_derived_once_built():
+    config = Config(env="pendulum", total_steps=4000, warmup=100)
+    assert config.buffer_size == 4000  # min(1e6, steps)
+    assert config.episode_length == 200  # Pendulum-v1's time limit
+    assert config.epoch_steps == 4000  # an epoch longer than the run is the run
+    assert Config(env="hopper").episode_length == 1000
+    assert Config(buffer_size=5000).buffer_size == 5000
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"alpha": 1.0}, "--alpha must be in (0, 1) (the backtracking coefficient), got 1"),
+    ({"alpha": 0.99999999}, "which float32 (the device's precision) holds as 1"),
+    ({"lr": 1e-46}, "--lr must be a finite number > 0, got 1e-46, which float32"),
+    ({"delta": float("nan")}, "--delta must be a finite number >= 0"),
+    ({"delta": 1e39}, "which float32 (the device's precision) holds as inf"),
+    ({"max_backtracks": -1}, "--K must be an integer >= 0"),
+    ({"max_backtracks": 1001}, "--K must be at most 1000"),
+    ({"gamma": 1.5}, "--gamma must be in [0, 1], got 1.5"),
+    ({"temperature": 0.1}, "unknown hyperparameter temperature"),
+])
+def test_hyperparameters_are_validated_where_they_are_built(fields, message):
+    with pytest.raises(ConfigError) as error:
+        HParams.create("troac", **fields)
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_lr_sets_all_three_learning_rates():
+    hp = HParams.create("oac", lr=1e-3)
+    assert (hp.lr_actor, hp.lr_critic, hp.lr_temperature) == (1e-3, 1e-3, 1e-3)
+
+
+# ---- presets are data, and explicit options override them -----------------------------------
+
+def test_the_paper_preset_is_the_defaults():
+    assert cli.parse(["--preset", "paper"]) == cli.parse([])
+    assert preset_config("paper") == Config()
+
+
+def test_the_brax_hopper_preset_sets_braxs_published_settings():
+    args = cli.parse(["--preset", "brax-hopper"])
+    config = cli.config(args)
+    assert (config.num_envs, config.utd, config.batch_size, config.warmup, config.normalize_observations) == \
+        (128, 0.5, 512, 8192, True)
+    assert config.updates_per_step == 64  # Brax's grad_updates_per_step
+    (agent,) = cli.agents(args)
+    assert (agent.hparams.gamma, agent.hparams.lr_actor, agent.hparams.reward_scale) == (0.997, 6e-4, 30.0)
+    assert preset_config("brax-hopper") == config
+
+
+def test_explicit_options_override_the_preset():
+    args = cli.parse(["--preset", "brax-hopper", "--num-envs", "64", "--gamma", "0.99"])
+    config = cli.config(args)
+    assert (config.num_envs, config.batch_size) == (64, 512)
+    assert cli.agents(args)[0].hparams.gamma == 0.99
+
+
+def test_an_unknown_preset_is_named_with_the_choices():
+    with pytest.raises(ConfigError, match="--preset must be one of paper, brax-hopper, got 'cleanrl'"):
+        cli.parse(["--preset", "cleanrl"])

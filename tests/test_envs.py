@@ -83,8 +83,6 @@ def test_pendulum_sizes_and_factory():
     env = envs.make_env("pendulum")
     assert isinstance(env, Pendulum)
     assert env.observation_size == 3 and env.action_size == 1
-    assert envs.default_episode_length("pendulum") == 200
-    assert envs.default_episode_length("hopper") == 1000
     with pytest.raises(ValueError, match="--env"):
         envs.make_env("cartpole")
 

@@ -13,7 +13,7 @@ import pytest
 
 from jtroac import learner as L
 from jtroac import networks
-from jtroac.config import HParams
+from jtroac.hparams import HParams
 
 OBS, ACT, HIDDEN, B = 3, 2, (16, 16), 8
 

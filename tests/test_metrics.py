@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jtroac import metrics
-from jtroac.config import preset
+from jtroac.hparams import HParams
 from jtroac.exploration import Exploration
 from jtroac.learner import Losses
 
@@ -17,9 +17,9 @@ add_exploration = jax.jit(metrics.add_exploration)  # eager dispatch of ~40 ops 
 histogram_bins = jax.jit(metrics.histogram_bins)
 summarize = jax.jit(metrics.summarize)
 
-SAC = preset("sac").as_arrays()
-OAC = preset("oac").as_arrays()
-TROAC3 = preset("troac", max_backtracks=3).as_arrays()  # K = 3 < k_max = 10
+SAC = HParams.create("sac").as_arrays()
+OAC = HParams.create("oac").as_arrays()
+TROAC3 = HParams.create("troac", max_backtracks=3).as_arrays()  # K = 3 < k_max = 10
 
 
 def search(j, q_mu=None, q_mean=None, n_action=2):
@@ -134,7 +134,7 @@ def test_j_histogram_and_fallbacks_with_k_below_k_max():
 
 
 def test_fallback_at_k_max():
-    hp = preset("troac", max_backtracks=K_MAX).as_arrays()
+    hp = HParams.create("troac", max_backtracks=K_MAX).as_arrays()
     acc = add(metrics.init(1, K_MAX), hp, np.zeros((3, 1)), s=search([K_MAX + 1, K_MAX, 4], n_action=1))
     hist = np.asarray(acc.j_histogram)
     assert hist[K_MAX + 1] == 1 and hist[K_MAX] == 1 and hist[4] == 1
@@ -189,7 +189,7 @@ def test_counts_accumulate_over_calls_under_jit():
 
 
 def test_vmap_over_agents_uses_each_agents_k():
-    hps = jax.tree_util.tree_map(lambda *x: jnp.stack(x), TROAC3, preset("troac", max_backtracks=K_MAX).as_arrays())
+    hps = jax.tree_util.tree_map(lambda *x: jnp.stack(x), TROAC3, HParams.create("troac", max_backtracks=K_MAX).as_arrays())
     acc = jax.vmap(lambda hp: metrics.init(1, K_MAX))(jnp.arange(2))
     s = search([4, 4, 11], n_action=1)
     step = jax.jit(jax.vmap(metrics.add_exploration, in_axes=(0, None, None, None, None, 0)))

@@ -2,7 +2,7 @@
 
 MJX compiles slowly on a CPU (one to two minutes of CPU per environment), so each environment
 runs as one CLI process, with XLA's CPU backend optimisations lowered: that cuts compile time,
-and these runs are 40 steps long. tests/conftest.py starts the processes when the session
+and these runs are 40 steps long. tests/conftest.py starts the processes when the test run
 starts (in xdist's controller, when workers run the tests) and runs these tests last, so the
 compiles overlap the rest of the suite; the tests wait on the files the runs write. The default
 suite runs hopper and ant (the paper's first environment and its one with the most contacts and
@@ -21,7 +21,7 @@ import pandas as pd
 import pytest
 
 from conftest import FAST_COMPILE, SMOKE_DIR_VAR
-from jtroac.envs import MJX_ENVS
+from jtroac.config import MJX_ENVS
 
 SMOKE_ENVS = MJX_ENVS if os.environ.get("JTROAC_TEST_ALL_MJX") == "1" else ("hopper", "ant")
 
@@ -37,7 +37,7 @@ def start_runs(root):
     started = []
     for name in SMOKE_ENVS:
         cmd = [
-            sys.executable, "-m", "jtroac.train", "--algo", "sac,oac,troac", "--env", name,
+            sys.executable, "-m", "jtroac.train", "--algo", "sac", "oac", "troac", "--env", name,
             "--steps", str(STEPS), "--epoch-steps", str(STEPS), "--warmup", str(WARMUP),
             "--hidden", "16", "16", "--batch-size", "16", "--episode-length", "10", "--eval-episodes", "2",
             "--out", str(root / name),
@@ -52,7 +52,7 @@ def start_runs(root):
 
 def wait_for_exit_code(root, name: str, timeout: float = 900) -> int:
     assert (root / f"{name}.log").exists() or (root / f"{name}.rc").exists(), \
-        f"the {name} smoke run was not started (tests/conftest.py starts it with the session)"
+        f"the {name} smoke run was not started (tests/conftest.py starts it with the test run)"
     deadline = time.monotonic() + timeout
     while not (root / f"{name}.rc").exists():
         assert time.monotonic() < deadline, f"the {name} smoke run did not end in {timeout} s"

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import repeat  # experiments/ is on the path: conftest.py
 
-TINY = ["--algo", "sac,troac", "--env", "pendulum", "--steps", "300", "--epoch-steps", "150", "--warmup", "100",
+TINY = ["--algo", "sac", "troac", "--env", "pendulum", "--steps", "300", "--epoch-steps", "150", "--warmup", "100",
         "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "40", "--eval-episodes", "2",
         "--checkpoint-every", "0"]
 
@@ -143,6 +143,8 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
         "error: --time-limit stops each run after the epoch that ends past it, so two runs would stop at "
         "different epochs: repeat.py compares whole runs; drop it")
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--time-limit", "inf"]) == 0
+    assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--checkpoint-every", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --checkpoint-every must be >= 0, got -1"
     with pytest.raises(SystemExit):  # the trainer's options before --
         repeat.main(["--out", str(tmp_path), "--check", "--algo", "sac"])
     assert "(the trainer's options go after --)" in capsys.readouterr().err
@@ -153,7 +155,7 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
 
 
 def test_a_second_invocation_on_the_same_directory_trains_both_runs_again(repeated, tmp_path, monkeypatch):
-    again = copy_of(repeated, tmp_path, "again")  # as a stage cut short and started again finds it
+    again = copy_of(repeated, tmp_path, "again")  # as an invocation cut short and started again finds it
     (again / "repeat.json").unlink()
     # The fake trainer's copytree raises if a run's directory from the first try is still there.
     envs = fake_trainer(monkeypatch, repeated / "run-1", [0, 0])

@@ -21,7 +21,7 @@ def write(writer, agents, epoch: int):
 
 
 def test_a_write_killed_midway_leaves_the_last_epoch_whole_and_the_run_resumes(tmp_path, monkeypatch):
-    args = cli.parse(["--env", "pendulum", "--algo", "sac,troac", "--steps", "400", "--epoch-steps", "200",
+    args = cli.parse(["--env", "pendulum", "--algo", "sac", "troac", "--steps", "400", "--epoch-steps", "200",
                       "--warmup", "100", "--out", str(tmp_path)])
     config, agents = cli.config(args), cli.agents(args)
     write(RunWriter(str(tmp_path), config, agents), agents, 0)

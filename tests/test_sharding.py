@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jtroac.evaluate import evaluate
-from jtroac.train import learning_metrics
+from jtroac.evaluate import evaluate_run as evaluate
+from jtroac.rundir import learning_metrics
 
-RUN = ["-m", "jtroac.train", "--algo", "sac,troac", "--seeds", "2", "--env", "pendulum", "--steps", "400",
+RUN = ["-m", "jtroac.train", "--algo", "sac", "troac", "--seeds", "2", "--env", "pendulum", "--steps", "400",
        "--epoch-steps", "200", "--warmup", "100", "--hidden", "16", "16", "--batch-size", "16",
        "--episode-length", "40", "--eval-episodes", "2", "--checkpoint-every", "0"]
 

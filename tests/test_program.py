@@ -9,11 +9,14 @@ import numpy as np
 import pytest
 from brax.envs.base import Env, State
 
-from jtroac.cli import Agent
-from jtroac.config import Config, preset
+from jtroac.sweep import Agent
+from jtroac.config import Config
+from jtroac.hparams import HParams
 from jtroac.exploration import exploration_mean
 from jtroac.networks import confidence_bound
-from jtroac.train import make_train, stack_agents, train
+from jtroac.loop import train_agents as train
+from jtroac.program import make_train
+from jtroac.sweep import stack as stack_agents
 
 TINY = Config(
     env="pendulum",
@@ -30,7 +33,7 @@ TINY = Config(
 
 
 def agents_of(*algo_seed):
-    return [Agent(f"{a}-seed{s}", a, s, preset(a)) for a, s in algo_seed]
+    return [Agent(f"{a}-seed{s}", a, s, HParams.create(a)) for a, s in algo_seed]
 
 
 def run_epochs(trainer, agents, epochs):
@@ -118,7 +121,7 @@ def test_exploration_samples_around_the_ucb_step_of_the_current_critics():
     mu_E with pi_T's std. exploration.py is checked against hand-computed values elsewhere; this
     checks what train.py hands it."""
     trainer = make_train(Config(**{**TINY.__dict__, "num_envs": 8}), env=Still())
-    hp = preset("troac").as_arrays()
+    hp = HParams.create("troac").as_arrays()
     state = trainer.init(jax.random.PRNGKey(3), hp)
     learner = state.learner.replace(  # targets unlike the critics, so reading them would show
         target_critic_params=jax.tree_util.tree_map(lambda p: -3.0 * p, state.learner.critic_params)
@@ -221,7 +224,7 @@ class Clock(Env):
 @pytest.mark.parametrize("episode_length, terminal_steps", [(50, {3.0}), (2, set())])
 def test_the_replay_buffer_marks_termination_as_terminal_and_a_time_limit_not(episode_length, terminal_steps):
     # Episodes end at the third step (termination) or, with a time limit of 2, at the second
-    # (truncation, which the critic target bootstraps through: DESIGN.md).
+    # (truncation, which the critic target bootstraps through).
     config = dataclasses.replace(TINY, episode_length=episode_length)
     trainer = make_train(config, env=Clock())
     keys, hparams = stack_agents(agents_of(("sac", 0)))
@@ -253,7 +256,7 @@ class Beacon(Env):
 def test_evaluation_acts_with_tanh_mu_and_counts_rewards_until_termination():
     config = dataclasses.replace(TINY, episode_length=10, eval_episodes=3)
     trainer = make_train(config, env=Beacon())
-    state = trainer.init(jax.random.PRNGKey(0), preset("troac").as_arrays())
+    state = trainer.init(jax.random.PRNGKey(0), HParams.create("troac").as_arrays())
     returns = jax.jit(trainer.evaluate)(state.learner.actor_params, state.obs_stats, jax.random.PRNGKey(1))
     mu, _ = trainer.nets.actor.apply(state.learner.actor_params, jnp.ones((2,)))
     # four steps of the deterministic action (no noise, no shift), none after the termination
@@ -273,7 +276,7 @@ def test_finished_episodes_are_reset_only_on_steps_where_one_ended():
     # The reset runs in a cond outside the vmaps: skipped when no episode ended, and where some
     # did it replaces exactly those envs. The callback counts how often the reset really runs.
     from jtroac.envs import AutoReset, Pendulum
-    from jtroac.train import reset_finished
+    from jtroac.program import reset_finished
 
     calls = []
 
