@@ -12,7 +12,7 @@ import reproduce  # experiments/ is on the path: conftest.py
 
 DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs")
 # The committed records of the reproduction (run directories without their checkpoints).
-RECORDS = os.path.join(DOCS, "runs", "2026-12-15-h100-reproduce")
+RECORDS = os.path.join(DOCS, "runs", "2026-12-15-h100-h200-reproduce")
 # Their options: reproduce.py counts the records as finished with these, and trains nothing.
 RECORDED = ["--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128"]
 TINY = ["--warmup", "100", "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2"]
