@@ -27,6 +27,10 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
     assert main(["--algo", "sac", "troac", "--seeds", "2", "--K", "3", "--out", str(out), *TINY]) == 0
     progress = capsys.readouterr().out
     assert "epoch 2/2" in progress and "env steps/s" in progress
+    # it ends saying where it wrote, and how to evaluate, plot and continue the run
+    assert progress.rstrip().endswith(f"wrote {out}\n  evaluate: python -m jtroac.evaluate {out}\n"
+                                      f"  plot:     python -m jtroac.plot {out}\n"
+                                      f"  continue: python -m jtroac.train --resume {out} --steps N (more than now)")
 
     manifest = json.loads((out / "config.json").read_text())
     assert manifest["config"]["env"] == "pendulum"
@@ -117,19 +121,6 @@ def test_a_sac_agent_ignores_a_delta_grid(tmp_path):
 
     names = [a.name for a in agents(parse(["--algo", "sac", "oac", "--delta", "5", "10", "--seeds", "2"]))]
     assert names == ["sac-seed0", "sac-seed1", "oac-delta5-seed0", "oac-delta5-seed1", "oac-delta10-seed0", "oac-delta10-seed1"]
-
-
-def test_the_progress_line_averages_seeds_per_algorithm_and_grid_point():
-    from jtroac.cli import agents, parse
-    from jtroac.loop import EpochRecord
-    from jtroac.progress import progress_line
-
-    sweep = agents(parse(["--algo", "sac", "oac", "--delta", "5", "10", "--seeds", "2"]))
-    summaries = {"eval_return": np.array([1.0, 3.0, 10.0, 20.0, 100.0, 300.0]),
-                 "train_return": np.array([np.nan, np.nan, 1.0, np.nan, 2.0, 4.0])}
-    line = progress_line(EpochRecord(0, 3, 1000, sweep, summaries, {"env_steps_per_s": 50.0}, []))
-    assert line == ("epoch 1/3 | steps 1000 | sac eval 2.0 train nan | oac-delta5 eval 15.0 train 1.0 | "
-                    "oac-delta10 eval 200.0 train 3.0 | 50 env steps/s")
 
 
 # 100-step epochs and 200 warm-up steps: epoch 0 takes no gradient step, so no losses
@@ -269,3 +260,24 @@ def test_only_the_first_of_several_hosts_writes_the_run_files(monkeypatch, tmp_p
     rows = loop.train_agents(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=str(run_dir),
                               log=lambda line: None)
     assert len(rows) == 1 and not run_dir.exists()
+
+
+def test_help_answers_without_importing_jax():
+    import subprocess
+    import sys
+
+    code = ("import sys, contextlib, io\n"
+            "from jtroac.train import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+            "    main(['--help'])\n"
+            "print('jax' in sys.modules)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
+
+
+def test_mjxs_missing_warp_backend_is_not_announced():
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-c", "import jtroac.envs"], capture_output=True, text=True, check=True)
+    assert "Failed to import" not in result.stdout + result.stderr

@@ -226,3 +226,17 @@ def test_losses_average_over_gradient_steps():
         {k: out[k] for k in ("critic_loss", "actor_loss", "temperature_loss", "entropy", "temperature")},
         {"critic_loss": 2.0, "actor_loss": -1.5, "temperature_loss": 0.5, "entropy": 3.0, "temperature": 0.75},
     )
+
+
+class MetricsVariants(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_one_vector_step_counted_by_hand(self):
+        action = jnp.array([[0.3, 0.4], [1.0, 0.96]], jnp.float32)
+        previous = jnp.array([[0.0, 0.0], [1.0, 0.0]], jnp.float32)
+        has_previous = jnp.array([True, False])
+        count = self.variant(lambda acc: add_exploration(acc, action, previous, has_previous,
+                                                         search(np.array([0, 4])), TROAC3))
+        acc = count(metrics.init(2, K_MAX))
+        chex.assert_trees_all_equal(acc.boundary, jnp.array([1, 1], jnp.int32))  # 1.0 and 0.96 > 0.95
+        chex.assert_trees_all_close(acc.discontinuity_sum, 0.5)  # the second env's jump starts a new episode
+        chex.assert_trees_all_equal((acc.fallbacks, acc.j_histogram[0], acc.j_histogram[4]), (1, 1, 1))

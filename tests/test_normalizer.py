@@ -1,5 +1,6 @@
 """Running observation statistics match numpy's over everything seen, batch by batch."""
 
+import chex
 import jax
 import numpy as np
 
@@ -25,3 +26,13 @@ def test_a_constant_dimension_is_centred_not_divided_by_zero():
     stats = normalizer.update(normalizer.init(2), np.array([[1.0, 5.0], [3.0, 5.0]], np.float32))
     out = np.asarray(normalizer.normalize(stats, np.array([[2.0, 5.0]], np.float32)))
     np.testing.assert_allclose(out, [[0.0, 0.0]], atol=1e-6)
+
+
+class NormalizerVariants(chex.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_two_observations_by_hand(self):
+        stats = self.variant(normalizer.update)(normalizer.init(1), np.array([[1.0], [3.0]], np.float32))
+        # mean 2, population variance 1: (3 - 2) / 1 = 1
+        chex.assert_trees_all_close((stats.count, stats.mean, stats.sum_squares), (2.0, np.array([2.0]), np.array([2.0])))
+        chex.assert_trees_all_close(self.variant(normalizer.normalize)(stats, np.array([3.0], np.float32)),
+                                    np.array([1.0]), rtol=1e-6)
