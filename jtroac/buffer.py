@@ -1,6 +1,6 @@
 """A pure ring replay buffer: init / add / sample, state in and state out, O(1) per insert.
 
-Brax's SAC buffer rolls the whole array on every insert once full (mujoco issue 1431);
+Brax's SAC buffer rolls the whole array on every insert once full (google-deepmind/mujoco#1431);
 here an insert writes only the new rows at the write position, modulo the capacity.
 """
 

@@ -1,6 +1,6 @@
 """Orbax checkpoints of the whole training state, and of the policy alone.
 
-Brax's SAC checkpoints keep only the policy and normaliser (brax issue 655), so a resumed
+Brax's SAC checkpoints keep only the policy and normaliser (google/brax#655), so a resumed
 run has lost its critics, optimisers and buffer. Here a checkpoint holds every agent's whole
 state (networks, targets, optimiser states, temperature, replay buffer, environments, RNG,
 metric accumulators) plus the epoch counter, and separately the actors' parameters, which is

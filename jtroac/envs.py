@@ -1,6 +1,6 @@
 """Environments: Brax's MJX locomotion tasks, a pure-JAX pendulum, and our own auto-reset.
 
-Brax's AutoResetWrapper restores one cached start state (brax issues 167/275), overwrites
+Brax's AutoResetWrapper restores one cached start state (google/brax#167, #275), overwrites
 the final observation with the first one, and sets `done` at a time limit too. Ours draws a
 fresh random start each episode, keeps the pre-reset observation as `next_obs`, and
 separates termination (not bootstrapped) from truncation at the time limit (bootstrapped).

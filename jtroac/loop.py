@@ -8,6 +8,7 @@ adds are callbacks, not code inside the loop.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Callable, NamedTuple, Sequence
 
@@ -97,20 +98,26 @@ def what_is_kept(run_dir: str | None, resumable_hint: bool = True) -> str:
     return where + (f": {how_to_continue(run_dir)}" if resumable_hint else "")
 
 
+@contextlib.contextmanager
+def _unreadable_refused(run_dir: str):
+    """A damaged checkpoint as one line that names it and says how to go on."""
+    try:
+        yield
+    except checkpoint.Unreadable as error:
+        raise RunDirError(f"--resume {run_dir}: {error}; if it is damaged, delete it to resume from the one "
+                          "before it") from None
+
+
 def _restore(mngr, run_dir: str, step: int, like):
     """The checkpoint after `step` epochs, shaped like `like` (checkpoint.abstract of the initial
     state, which the caller frees first: two full states with their buffers may not fit)."""
-    try:
-        meta = checkpoint.restore_meta(mngr, step)
-        difference = checkpoint.layout_difference(meta, like)
+    with _unreadable_refused(run_dir):
+        difference = checkpoint.layout_difference(checkpoint.restore_meta(mngr, step), like)
         if difference is not None:
             raise RunDirError(f"--resume {run_dir}: the checkpoint after epoch {step} holds another state than "
                               f"this version of jtroac trains ({difference}); continue it with the version that "
                               "wrote it")
         return checkpoint.restore_state(mngr, step, like)
-    except checkpoint.Unreadable as error:
-        raise RunDirError(f"--resume {run_dir}: {error}; if it is damaged, delete it to resume from the one "
-                          "before it") from None
 
 
 def train_agents(
@@ -150,11 +157,8 @@ def train_agents(
         start_epoch = checkpoint.latest(mngr)
         if start_epoch is None:
             raise RunDirError(f"--resume {run_dir}: no complete checkpoint in {checkpoint_dir(run_dir)}")
-        try:
+        with _unreadable_refused(run_dir):
             with_buffer = checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]
-        except checkpoint.Unreadable as error:
-            raise RunDirError(f"--resume {run_dir}: {error}; if it is damaged, delete it to resume from the one "
-                              "before it") from None
         if not with_buffer:
             raise RunDirError(
                 f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "

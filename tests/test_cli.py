@@ -3,8 +3,6 @@
 import datetime
 import json
 import os
-import re
-import shlex
 
 import jax
 import numpy as np

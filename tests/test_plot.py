@@ -1,6 +1,5 @@
 """Figures from run directories, and the reproduction script's resumable flow and table."""
 
-import json
 import os
 import shutil
 
@@ -131,3 +130,12 @@ def test_agents_of_the_same_name_in_two_runs_are_curves_of_their_own(run_dir, tm
     assert table.shape[1] == 2 * 2  # 2 runs x 2 seeds
     by_run = table.T.groupby(level="run").mean().T
     np.testing.assert_allclose(by_run[1] - by_run[0], 200.0)
+
+
+def test_grid_points_of_one_algorithm_are_told_apart_in_the_figures():
+    style = styles(["sac", "oac", "oac-delta5", "oac-delta23.53", "troac"])
+    assert style["sac"] == {"color": "tab:blue", "linestyle": "-"}  # alone: the algorithm's colour
+    assert style["troac"] == {"color": "tab:green", "linestyle": "-"}
+    oac = [style[g] for g in ("oac", "oac-delta5", "oac-delta23.53")]
+    assert len({s["linestyle"] for s in oac}) == 3 and len({tuple(s["color"]) for s in oac}) == 3
+    assert all(s["color"][0] > s["color"][2] for s in oac)  # shades of orange: more red than blue

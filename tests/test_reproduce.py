@@ -250,12 +250,3 @@ def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, cap
     assert reproduce.main(one_seed(tmp_path)) == 1
     assert capsys.readouterr().err == ("error: pendulum: agent sac-seed0 produced a non-finite eval_return in epoch 2;"
                                        " stopping\n")
-
-
-def test_grid_points_of_one_algorithm_are_told_apart_in_the_figures():
-    style = jtroac.plot.styles(["sac", "oac", "oac-delta5", "oac-delta23.53", "troac"])
-    assert style["sac"] == {"color": "tab:blue", "linestyle": "-"}  # alone: the algorithm's colour
-    assert style["troac"] == {"color": "tab:green", "linestyle": "-"}
-    oac = [style[g] for g in ("oac", "oac-delta5", "oac-delta23.53")]
-    assert len({s["linestyle"] for s in oac}) == 3 and len({tuple(s["color"]) for s in oac}) == 3
-    assert all(s["color"][0] > s["color"][2] for s in oac)  # shades of orange: more red than blue
