@@ -54,6 +54,7 @@ def manager(folder: str, read_only: bool = False) -> ocp.CheckpointManager:
             enable_async_checkpointing=False,  # the next epoch donates the state's buffers
             read_only=read_only,
             create=not read_only,
+            cleanup_tmp_directories=not read_only,  # what a save cut short (SIGKILL, a full disk) left
         )
         return ocp.CheckpointManager(os.path.abspath(folder), options=options, item_names=("state", "policy", "meta"))
     finally:

@@ -9,6 +9,7 @@ Loads only the actors' parameters from the run's latest checkpoint (policy-only 
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from typing import Optional
 
@@ -50,18 +51,25 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
         config = dataclasses.replace(config, eval_episodes=episodes)
     if physics is not None:
         config = dataclasses.replace(config, physics=physics)
-    mngr = checkpoint.manager(checkpoint_dir(run_dir), read_only=True)
-    step = checkpoint.latest(mngr)
-    if step is None:
-        raise RunDirError(f"RUN_DIR {run_dir}: no checkpoint in {checkpoint_dir(run_dir)} (the run saved none: "
-                          "it was trained with --checkpoint-every 0, or stopped before its first)")
     program = make_train(config)
     _, hparams = stack(agents)
     states = jax.eval_shape(jax.vmap(program.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
-    try:
-        policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
-    except checkpoint.Unreadable as error:
-        raise RunDirError(f"RUN_DIR {run_dir}: {error}; if it is damaged, delete it to evaluate the one before it") from None
+    for attempt in range(2):
+        mngr = checkpoint.manager(checkpoint_dir(run_dir), read_only=True)
+        step = checkpoint.latest(mngr)
+        if step is None:
+            raise RunDirError(f"RUN_DIR {run_dir}: no checkpoint in {checkpoint_dir(run_dir)} (the run saved none: "
+                              "it was trained with --checkpoint-every 0, or stopped before its first)")
+        try:
+            policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
+            break
+        except checkpoint.Unreadable as error:
+            # A run still training keeps its latest two checkpoints: one read while the run
+            # saved two more is gone, and the newest is read instead, once.
+            if attempt == 0 and not os.path.isdir(error.path):
+                continue
+            raise RunDirError(f"RUN_DIR {run_dir}: {error}; if it is damaged, delete it to evaluate the one before "
+                              "it") from None
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
     returns = np.asarray(jax.jit(jax.vmap(program.evaluate))(policy["actor"], policy["obs_stats"], keys))
     return {a.name: returns[i] for i, a in enumerate(agents)}, step

@@ -9,6 +9,9 @@ adds are callbacks, not code inside the loop.
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
+import threading
 import time
 from typing import Callable, NamedTuple, Sequence
 
@@ -19,7 +22,7 @@ import numpy as np
 from jtroac import checkpoint
 from jtroac.config import Config, check
 from jtroac.program import FINITE_STATE, compile_epoch
-from jtroac.rundir import RunDirError, RunWriter, checkpoint_dir, epoch_rows
+from jtroac.rundir import RunDirError, RunWriter, cause, checkpoint_dir, epoch_rows, owned
 from jtroac.sharding import gather
 from jtroac.sweep import Agent
 
@@ -120,6 +123,59 @@ def _restore(mngr, run_dir: str, step: int, like):
         return checkpoint.restore_state(mngr, step, like)
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped the run: at an epoch's end (after_epoch, with a checkpoint where
+    the run keeps them), or at once on a second signal (after_epoch None)."""
+
+    def __init__(self, signum: int, after_epoch: int | None = None):
+        super().__init__(signum)
+        self.signum, self.after_epoch = signum, after_epoch
+
+
+class WriteFailed(RuntimeError):
+    """A file of the run could not be written (a full disk, permissions): the run stops, keeping
+    its last complete checkpoint."""
+
+
+class StopRequests:
+    """SIGINT and SIGTERM, while the loop runs, ask it to stop where nothing is lost: after the
+    epoch in progress and its checkpoint. A second one stops at once (the epoch is then trained
+    again on resume). Recorded, not raised where they land, so none is swallowed (Python drops
+    an exception raised inside a garbage-collection callback). Signals reach the main thread
+    only: elsewhere there is nothing to install."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = None
+        self.previous = {}
+
+    def _handle(self, signum, frame):
+        if self.signum is not None:
+            raise Interrupted(self.signum)
+        self.signum = signum
+        name = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
+        os.write(2, f"{name}: stopping after this epoch and its checkpoint (again: at once)\n".encode())
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
+def _written(what: str, write):
+    """write(), with an OSError (a full disk, permissions) as WriteFailed naming what and why."""
+    try:
+        return write()
+    except OSError as error:
+        where = f"{error.filename}: " if error.filename else ""
+        raise WriteFailed(f"{what} could not be written ({where}{cause(error)})") from None
+
+
 def train_agents(
     config: Config,
     agents: Sequence[Agent],
@@ -137,26 +193,39 @@ def train_agents(
 ) -> list[dict]:
     """Trains all agents in one compiled program, epoch by epoch; returns the metric rows.
 
-    With a run directory, writes it (jtroac.rundir) and saves the whole state every
-    `checkpoint_every` epochs and at the end; `resume` continues from its latest checkpoint.
-    With `time_limit_s`, stops after the first epoch that ends past it, with a checkpoint. A
-    time-limited or resumed run checkpoints its end even with `checkpoint_every` 0.
-    `callbacks` receive each epoch's EpochRecord after the run directory's files are written;
-    None prints the progress line through `log`. `compiler_options`: see program.compile_epoch.
+    With a run directory, owns it while it runs (rundir.owned), writes it (jtroac.rundir) and
+    saves the whole state every `checkpoint_every` epochs and at the end; `resume` continues
+    from its latest checkpoint. With `time_limit_s`, stops after the first epoch that ends past
+    it, with a checkpoint. A time-limited or resumed run checkpoints its end even with
+    `checkpoint_every` 0. `callbacks` receive each epoch's EpochRecord after the run
+    directory's files are written; None prints the progress line through `log`. Ctrl-C and
+    SIGTERM stop it after the epoch in progress, with a checkpoint (StopRequests), raising
+    Interrupted. `compiler_options`: see program.compile_epoch.
     """
+    check_options(checkpoint_every, time_limit_s, checkpoint_buffer)
+    with contextlib.ExitStack() as scope:
+        # Several hosts share one run directory: the first alone owns and writes its files
+        # (orbax's checkpoints take every process, each saving its own shards).
+        if run_dir is not None and jax.process_index() == 0:
+            scope.enter_context(owned(run_dir, "--resume" if resume else "--out"))
+        stop = scope.enter_context(StopRequests())
+        return _epochs(config, list(agents), run_dir, callbacks, log, env, checkpoint_every, checkpoint_buffer,
+                       resume, extra, time_limit_s, compiler_options, stop)
+
+
+def _epochs(config, agents, run_dir, callbacks, log, env, checkpoint_every, checkpoint_buffer, resume, extra,
+            time_limit_s, compiler_options, stop: StopRequests) -> list[dict]:
     from jtroac.progress import ProgressLine
 
     started = time.perf_counter()
-    check_options(checkpoint_every, time_limit_s, checkpoint_buffer)
-    agents = list(agents)
     callbacks = [ProgressLine(log)] if callbacks is None else list(callbacks)
     keeps_checkpoints = run_dir is not None and bool(checkpoint_every or resume or time_limit_s)
     mngr = checkpoint.manager(checkpoint_dir(run_dir)) if keeps_checkpoints else None
-    start_epoch = 0
-    if resume:  # checked before the minute of compilation
-        start_epoch = checkpoint.latest(mngr)
-        if start_epoch is None:
-            raise RunDirError(f"--resume {run_dir}: no complete checkpoint in {checkpoint_dir(run_dir)}")
+    start_epoch = checkpoint.latest(mngr) if resume else None
+    if resume and start_epoch is None:
+        # It stopped before its first checkpoint was complete: from the start, it trains as it would have.
+        log(f"{run_dir} holds no complete checkpoint: training it again from its start")
+    if start_epoch is not None:  # checked before the minute of compilation
         with _unreadable_refused(run_dir):
             with_buffer = checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]
         if not with_buffer:
@@ -173,18 +242,18 @@ def train_agents(
     # states is now the only reference to the initial state: the first epoch donates it, and a
     # resume frees it before reading.
     compiled = compiled._replace(states=None)
-    if resume:
+    if start_epoch is not None:
         like, states = checkpoint.abstract(states), None
         states = _restore(mngr, run_dir, start_epoch, like)
         log(f"resumed from the checkpoint after epoch {start_epoch}")
-    # Several hosts share one run directory: the first alone writes its files (orbax's checkpoints
-    # take every process, each saving its own shards).
     if run_dir is not None and jax.process_index() == 0:
-        callbacks.insert(0, RunWriter(run_dir, config, agents, extra, resume_epoch=start_epoch if resume else None))
+        writer = _written("the run directory", lambda: RunWriter(run_dir, config, agents, extra,
+                                                                  resume_epoch=(start_epoch or 0) if resume else None))
+        callbacks.insert(0, writer)
     log(f"compiled {len(agents)} agent(s) on {compiled.num_devices} device(s) in {compiled.compile_seconds:.1f} s")
     rows = []
     num_epochs = config.num_epochs
-    for epoch in range(start_epoch, num_epochs):
+    for epoch in range(start_epoch or 0, num_epochs):
         start = time.perf_counter()
         states = jax.block_until_ready(compiled.train_steps(states, hparams, jnp.int32(epoch * config.steps_per_epoch)))
         train_s = time.perf_counter() - start
@@ -203,19 +272,29 @@ def train_agents(
         new_rows = epoch_rows(agents, epoch, env_steps, timing, summaries)
         rows.extend(new_rows)
         record = EpochRecord(epoch, num_epochs, env_steps, agents, summaries, timing, new_rows)
-        for callback in callbacks:
-            callback(record)
-        try:
-            check_finite(agents, epoch, summaries, state_finite)
-        except Diverged as error:
-            raise Diverged(f"{error}; stopping: {what_is_kept(run_dir if mngr else None, resumable_hint=False)}") from None
         done = epoch + 1
+
+        def kept():
+            return what_is_kept(run_dir if mngr else None, resumable_hint=False)
+
+        try:
+            _written(f"the run's files of epoch {done}", lambda: [callback(record) for callback in callbacks])
+            check_finite(agents, epoch, summaries, state_finite)
+        except (Diverged, WriteFailed) as error:
+            raise type(error)(f"{error}; stopping: {kept()}") from None
         out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
         # Every run that keeps checkpoints saves its end, even with checkpoint_every 0: else its
         # latest checkpoint would lag its metrics, and a resume would train the last epochs again.
+        # So does a run asked to stop, which loses nothing then.
         scheduled = done == num_epochs or (checkpoint_every and done % checkpoint_every == 0)
-        if mngr is not None and (scheduled or out_of_time):
-            checkpoint.save(mngr, done, states, checkpoint_buffer)
+        if mngr is not None and (scheduled or out_of_time or stop.signum is not None):
+            try:
+                _written(f"the checkpoint after epoch {done}", lambda: checkpoint.save(mngr, done, states,
+                                                                                      checkpoint_buffer))
+            except WriteFailed as error:
+                raise WriteFailed(f"{error}; stopping: {kept()}") from None
+        if stop.signum is not None and done < num_epochs:
+            raise Interrupted(stop.signum, after_epoch=done)
         if out_of_time:
             log(f"stopping after epoch {done} at the time limit; {how_to_continue(run_dir)}")
             break

@@ -27,7 +27,7 @@ import pandas as pd  # noqa: E402
 import tyro  # noqa: E402
 
 from jtroac.config import group_of  # noqa: E402
-from jtroac.rundir import Run, RunDirError, figures_dir, file_in_the_way, read_run  # noqa: E402
+from jtroac.rundir import Run, RunDirError, check_writable, figures_dir, file_in_the_way, read_run  # noqa: E402
 
 COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
 SHADES = {"sac": "Blues", "oac": "Oranges", "troac": "Greens"}  # for several grid points of one algorithm
@@ -207,6 +207,7 @@ def main(argv=None) -> int:
         if existing is not None:
             raise RunDirError(f"--out {out}: {existing} is a file, not a directory for the figures")
         runs = [read_run(d) for d in args.run_dirs]
+        check_writable(out, "--out")  # before any figure is drawn
     except RunDirError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

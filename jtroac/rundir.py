@@ -5,6 +5,7 @@
     histograms.npz  per-epoch action and line-search histograms, stacked over epochs
     checkpoints/    orbax checkpoints (jtroac.checkpoint)
     figures/        what jtroac.plot draws, unless told otherwise
+    .lock           held by the training process while it runs: one owner at a time
 
 Files are written after every epoch, so a run that stops early keeps everything up to its last
 epoch; each is written whole to a temporary file and renamed over the old one, so a run killed
@@ -14,9 +15,12 @@ from. Reading needs no JAX (jtroac.plot starts without it); what reads checkpoin
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import datetime
+import errno
+import fcntl
 import json
 import math
 import os
@@ -25,7 +29,7 @@ import numpy as np
 
 from jtroac.config import HISTOGRAM_BINS, Config, ConfigError, group_of
 
-CONFIG, METRICS, HISTOGRAMS = "config.json", "metrics.csv", "histograms.npz"
+CONFIG, METRICS, HISTOGRAMS, LOCK = "config.json", "metrics.csv", "histograms.npz", ".lock"
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
 PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
 # Per-epoch timing columns of metrics.csv: the only ones that differ between identical runs.
@@ -62,6 +66,76 @@ def file_in_the_way(out: str) -> str | None:
     while not os.path.exists(existing):
         existing = os.path.dirname(existing)
     return None if os.path.isdir(existing) else existing
+
+
+def cause(error: OSError) -> str:
+    """An OS error in words ("Permission denied", "No space left on device")."""
+    return (error.strerror or os.strerror(error.errno)) if error.errno else str(error)
+
+
+def check_writable(directory: str, option: str = "--out"):
+    """`directory` exists or can be made, and a file can be written into it: one line with the
+    path and the reason where not."""
+    check_not_a_file(directory, option)
+    try:
+        os.makedirs(directory, exist_ok=True)
+        probe = os.path.join(directory, f".write-test-{os.getpid()}")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as error:
+        raise RunDirError(f"{option} {directory} cannot be written ({cause(error)})") from None
+
+
+def _in_use(run_dir: str, fd: int, option: str) -> RunDirError:
+    owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+    return RunDirError(f"{option} {run_dir} is in use by another training process (PID {owner}): wait for it to "
+                       "end, or choose another directory")
+
+
+def _try_lock(fd: int) -> bool:
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except OSError as error:
+        if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise
+        return False
+
+
+def check_not_in_use(run_dir: str, option: str = "--out"):
+    """Refuses a run directory that a training process owns now (see owned); writes nothing."""
+    try:
+        fd = os.open(os.path.join(run_dir, LOCK), os.O_RDONLY)
+    except OSError:
+        return  # no lock file (a new directory, or one no run has owned): no owner
+    try:
+        if not _try_lock(fd):
+            raise _in_use(run_dir, fd, option)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def owned(run_dir: str, option: str = "--out"):
+    """The run directory for this process alone while the block runs: an exclusive advisory lock
+    (flock) on RUN/.lock, which the OS releases when the process ends, however it ends, so a
+    killed run never leaves a stale lock. A second owner is refused in one line naming the first
+    one's PID."""
+    check_writable(run_dir, option)
+    path = os.path.join(run_dir, LOCK)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as error:
+        raise RunDirError(f"{option} {run_dir} cannot be written ({cause(error)})") from None
+    try:
+        if not _try_lock(fd):
+            raise _in_use(run_dir, fd, option)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # and with it the lock
 
 
 # ---- writing ---------------------------------------------------------------------------------
@@ -267,10 +341,18 @@ def read_run(run_dir: str) -> Run:
 # ---- checkpoints and resuming ------------------------------------------------------------------
 
 
-def has_checkpoints(run_dir: str) -> bool:
-    """Whether the checkpoint folder holds anything (complete or not: the loop tells)."""
+def complete_checkpoints(run_dir: str) -> list[int]:
+    """The epochs of the run's complete checkpoints. Orbax writes a checkpoint into a temporary
+    folder and renames it to its epoch when complete, so a save cut short (SIGKILL, a full disk)
+    is never one of them."""
     path = checkpoint_dir(run_dir)
-    return os.path.isdir(path) and bool(os.listdir(path))
+    if not os.path.isdir(path):
+        return []
+    return sorted(int(name) for name in os.listdir(path) if name.isdigit() and os.path.isdir(os.path.join(path, name)))
+
+
+def has_checkpoints(run_dir: str) -> bool:
+    return bool(complete_checkpoints(run_dir))
 
 
 def latest_checkpoint(run_dir: str) -> tuple[int, bool] | None:
@@ -308,22 +390,52 @@ def check_not_a_file(out: str, option: str = "--out"):
         raise RunDirError(f"{option} {out}: {existing} is a file, not a directory")
 
 
+# What a fresh run may find in its directory and write over: what a run of jtroac leaves that
+# has measured nothing (killed in its first epoch), and files half written (*.tmp).
+LEFT_BEFORE_ANY_EPOCH = (LOCK, CONFIG, "checkpoints")
+
+
 def check_fresh(out: str):
-    """A new run must not land on another run: its checkpoints would be mixed with the new run's,
-    and its metrics.csv overwritten. Nor on a file."""
+    """A new run must not land on another run, whose checkpoints would be mixed with the new
+    run's and its metrics overwritten, nor on files that are not a jtroac run's, nor on a file."""
     check_not_a_file(out)
     if has_checkpoints(out):
         raise RunDirError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
                           "or choose another --out")
     if has_metrics(out):
-        raise RunDirError(f"--out {out} already holds a run (its {METRICS}): choose another --out, or delete it")
+        again = f"; it stopped before its first checkpoint: --resume {out} trains it again" if saves_checkpoints(out) else ""
+        raise RunDirError(f"--out {out} already holds a run (its {METRICS}): choose another --out, or delete it{again}")
+    if not os.path.isdir(out):
+        return
+    foreign = sorted(name for name in os.listdir(out) if name not in LEFT_BEFORE_ANY_EPOCH and not name.endswith(".tmp"))
+    if os.path.exists(os.path.join(out, CONFIG)):
+        try:
+            written_by_jtroac = isinstance(read_config(out, option="--out").get("args"), dict)
+        except RunDirError:
+            written_by_jtroac = False
+        if not written_by_jtroac:
+            foreign.insert(0, CONFIG)
+    if foreign:
+        raise RunDirError(f"--out {out} holds files that are not a jtroac run's ({', '.join(foreign[:3])}"
+                          f"{', ...' if len(foreign) > 3 else ''}): choose a new or empty directory")
 
 
-def check_has_checkpoint(run_dir: str):
-    """A run to continue needs a checkpoint (the loop then checks that one is complete)."""
-    if not has_checkpoints(run_dir):
-        raise RunDirError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
-                          "or stopped before its first), so it cannot continue")
+def saves_checkpoints(run_dir: str) -> bool:
+    """Whether the run in run_dir was started to save checkpoints (its options, in config.json)."""
+    try:
+        args = read_config(run_dir).get("args") or {}
+    except RunDirError:
+        return False
+    time_limit = args.get("time_limit")
+    return bool(args.get("checkpoint_every") or (time_limit is not None and time_limit != math.inf))
+
+
+def check_continuable(run_dir: str):
+    """A run to continue needs a complete checkpoint, or to be one that saves them and stopped
+    before its first was complete: that one trains again from its start, as it would have."""
+    if not has_checkpoints(run_dir) and not saves_checkpoints(run_dir):
+        raise RunDirError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0), "
+                          "so it cannot continue")
 
 
 # Fields a resumed run may change: a longer --steps continues the same run for more epochs.

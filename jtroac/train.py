@@ -1,35 +1,18 @@
 """python -m jtroac.train: parse the options, run the host loop, map its outcome to an exit code.
 
 Exit codes: 0 finished (or nothing left to train), 3 stopped at --time-limit with epochs left,
-2 an option or the run directory refused, 1 values stopped being finite, 130 Ctrl-C, 143 SIGTERM.
+2 an option or the run directory refused, 1 values stopped being finite or a file could not be
+written, 130 Ctrl-C, 143 SIGTERM.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import signal
 import sys
 
 from jtroac import cli
 from jtroac.config import ConfigError
-
-
-@contextlib.contextmanager
-def termination_as_interrupt():
-    """SIGTERM (a job scheduler, `kill`) raises KeyboardInterrupt as Ctrl-C does, so that both end
-    the run with one line that says what is kept. Yields the SIGTERMs received."""
-    received = []
-
-    def interrupt(signum, frame):
-        received.append(signum)
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield received
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def what_next(out: str, finished: bool) -> str:
@@ -55,9 +38,10 @@ def main(argv=None) -> int:
         agents = cli.agents(args)
         config = cli.config(args, agents)
         loop.check_options(args.checkpoint_every, cli.time_limit_s(args), args.checkpoint_buffer)
+        rundir.check_not_in_use(out, "--resume" if args.resume else "--out")
         if args.resume:
             rundir.check_resumable(args.resume, config, agents)
-            rundir.check_has_checkpoint(args.resume)
+            rundir.check_continuable(args.resume)
         else:
             rundir.check_fresh(out)
         sharding.check_one_out(given=args.out is not None or args.resume is not None)
@@ -68,26 +52,28 @@ def main(argv=None) -> int:
         return 2
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
     try:
-        with termination_as_interrupt() as received:
-            rows = loop.train_agents(
-                config,
-                agents,
-                run_dir=out,
-                log=lambda line: print(line, flush=True),
-                checkpoint_every=args.checkpoint_every,
-                checkpoint_buffer=args.checkpoint_buffer,
-                resume=bool(args.resume),
-                extra={"args": dataclasses.asdict(args)},
-                time_limit_s=cli.time_limit_s(args),
-            )
-    except KeyboardInterrupt:
-        how = "stopped by SIGTERM" if received else "interrupted (Ctrl-C)"
-        print(f"error: {how}; {loop.what_is_kept(out)}", file=sys.stderr)
-        return 143 if received else 130
+        rows = loop.train_agents(
+            config,
+            agents,
+            run_dir=out,
+            log=lambda line: print(line, flush=True),
+            checkpoint_every=args.checkpoint_every,
+            checkpoint_buffer=args.checkpoint_buffer,
+            resume=bool(args.resume),
+            extra={"args": dataclasses.asdict(args)},
+            time_limit_s=cli.time_limit_s(args),
+        )
+    except KeyboardInterrupt as interrupt:  # loop.Interrupted, or a Ctrl-C before the loop took signals
+        signum = getattr(interrupt, "signum", signal.SIGINT)
+        how = "stopped by SIGTERM" if signum == signal.SIGTERM else "interrupted (Ctrl-C)"
+        after = getattr(interrupt, "after_epoch", None)
+        when = f" after epoch {after}" if after is not None else ""
+        print(f"error: {how}{when}; {loop.what_is_kept(out)}", file=sys.stderr)
+        return 143 if signum == signal.SIGTERM else 130
     except ConfigError as error:  # a run directory that cannot continue: refused like a bad option
         print(f"error: {error}", file=sys.stderr)
         return 2
-    except loop.Diverged as error:
+    except (loop.Diverged, loop.WriteFailed) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     finished = not rows or rows[-1]["epoch"] + 1 == config.num_epochs
