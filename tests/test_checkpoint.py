@@ -88,8 +88,8 @@ def test_ctrl_c_and_sigterm_stop_a_run_in_one_line_that_says_how_to_continue(tmp
     output = victim.communicate(timeout=120)[0]
     assert victim.returncode == 130, output
     last = output.strip().splitlines()[-1]
-    assert re.fullmatch(rf"error: interrupted \(Ctrl-C\); the last good checkpoint \(after epoch \d+\) is kept: "
-                        rf"continue with python -m jtroac.train --resume {re.escape(str(run))}", last), output
+    assert re.fullmatch(rf"error: interrupted \(Ctrl-C\) after epoch (\d+); the last good checkpoint \(after epoch "
+                        rf"\1\) is kept: continue with python -m jtroac.train --resume {re.escape(str(run))}", last), output
     assert "Traceback" not in output
     epoch = int(re.search(r"after epoch (\d+)", last).group(1))
 
@@ -98,7 +98,7 @@ def test_ctrl_c_and_sigterm_stop_a_run_in_one_line_that_says_how_to_continue(tmp
     resumed.send_signal(signal.SIGTERM)
     output = resumed.communicate(timeout=120)[0]
     assert resumed.returncode == 143, output
-    assert output.strip().splitlines()[-1].startswith("error: stopped by SIGTERM; the last good checkpoint (after epoch")
+    assert output.strip().splitlines()[-1].startswith("error: stopped by SIGTERM after epoch ")
     assert "Traceback" not in output
 
 
@@ -371,7 +371,9 @@ def test_a_non_finite_state_behind_finite_figures_stops_the_run_before_its_check
 
 def test_an_interrupt_during_a_save_waits_for_the_save_to_complete(tmp_path, monkeypatch):
     """Ctrl-C in the middle of a save leaves a whole checkpoint, then stops the run."""
-    config = Config(env="pendulum", total_steps=100, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
+    from jtroac.loop import Interrupted
+
+    config = Config(env="pendulum", total_steps=200, hidden=(8, 8), batch_size=8, buffer_size=200, warmup=50,
                     episode_length=20, epoch_steps=100, eval_episodes=2)
     save = checkpoint.ocp.CheckpointManager.save
 
@@ -381,8 +383,18 @@ def test_an_interrupt_during_a_save_waits_for_the_save_to_complete(tmp_path, mon
 
     monkeypatch.setattr(checkpoint.ocp.CheckpointManager, "save", save_interrupted)
     run_dir = str(tmp_path / "r")
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Interrupted) as stopped:
         train(config, [Agent("sac-seed0", "sac", 0, HParams.create("sac"))], run_dir=run_dir, checkpoint_every=1,
               log=lambda line: None)
+    assert (stopped.value.signum, stopped.value.after_epoch) == (signal.SIGINT, 1)  # not the second epoch
     assert checkpoint.latest(checkpoint.manager(checkpoint_dir(run_dir))) == 1
     assert sorted(os.listdir(checkpoint_dir(run_dir))) == ["1"]  # no temporary directory left
+
+
+def test_a_read_error_is_named_by_its_cause_without_internal_fragments():
+    error = Exception("Encountered error while reading array index: (slice(0, 1, 1),). See full TensorStore "
+                      "details: <bound method pybind11_detail_function_record_v1_system_libstdcpp_gxx_abi")
+    assert checkpoint.what_failed(error) == ("Exception: Encountered error while reading array index: "
+                                             "(slice(0, 1, 1),).")
+    assert checkpoint.what_failed(FileNotFoundError("no such file: meta/metadata\nmore")) == \
+        "FileNotFoundError: no such file: meta/metadata"

@@ -149,8 +149,8 @@ def test_a_finished_run_without_checkpoints_is_neither_overwritten_nor_resumed(r
         "or delete it")
     assert main(["--resume", str(run_without_checkpoints), "--steps", "800"]) == 2
     assert capsys.readouterr().err.strip() == (
-        f"error: --resume {run_without_checkpoints}: the run saved no checkpoint (it ran with --checkpoint-every 0, "
-        "or stopped before its first), so it cannot continue")
+        f"error: --resume {run_without_checkpoints}: the run saved no checkpoint (it ran with --checkpoint-every 0), so it "
+        "cannot continue")
     from jtroac.evaluate import main as evaluate_main
 
     assert evaluate_main([str(run_without_checkpoints)]) == 2  # nor evaluated, with the same reason
@@ -279,3 +279,18 @@ def test_mjxs_missing_warp_backend_is_not_announced():
 
     result = subprocess.run([sys.executable, "-c", "import jtroac.envs"], capture_output=True, text=True, check=True)
     assert "Failed to import" not in result.stdout + result.stderr
+
+
+def test_an_out_holding_files_that_are_not_a_jtroac_run_is_refused(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    args = ["--env", "pendulum", "--steps", "200", "--warmup", "100", "--out", str(out)]
+    assert main(args) == 2
+    assert capsys.readouterr().err.strip() == (f"error: --out {out} holds files that are not a jtroac run's "
+                                               "(notes.txt): choose a new or empty directory")
+    (out / "notes.txt").unlink()
+    (out / "config.json").write_text('{"model": "someone else\'s"}')
+    assert main(args) == 2
+    assert "holds files that are not a jtroac run's (config.json)" in capsys.readouterr().err
+    assert (out / "config.json").read_text() == '{"model": "someone else\'s"}'

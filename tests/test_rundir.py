@@ -47,3 +47,38 @@ def test_a_write_killed_midway_leaves_the_last_epoch_whole_and_the_run_resumes(t
     np.testing.assert_array_equal(saved["j_histogram"][:, 0, 0], [0, 1])
     with open(tmp_path / "metrics.csv", newline="") as f:
         assert [r["epoch"] for r in csv.DictReader(f)] == ["0", "0", "1", "1"]
+
+
+def test_a_directory_that_cannot_be_written_is_named_with_the_reason(tmp_path, monkeypatch):
+    import builtins
+    import errno
+    import os
+
+    from jtroac import rundir
+
+    real_open = builtins.open
+
+    def read_only(path, mode="r", *args, **kwargs):  # as a read-only filesystem answers, also to root
+        if any(c in mode for c in "wax+"):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), path)
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", read_only)
+    with pytest.raises(rundir.RunDirError) as error:
+        rundir.check_writable(str(tmp_path), "--out")
+    assert str(error.value) == f"--out {tmp_path} cannot be written (Permission denied)"
+
+
+def test_a_run_directory_has_one_owner_at_a_time(tmp_path):
+    from jtroac import rundir
+
+    with rundir.owned(str(tmp_path)):
+        assert (tmp_path / ".lock").read_text().strip() == str(__import__("os").getpid())
+        with pytest.raises(rundir.RunDirError, match=r"is in use by another training process \(PID \d+\)"):
+            with rundir.owned(str(tmp_path)):  # another open file description: flock refuses it too
+                pass
+        with pytest.raises(rundir.RunDirError, match="in use"):
+            rundir.check_not_in_use(str(tmp_path))
+    rundir.check_not_in_use(str(tmp_path))  # released
+    with rundir.owned(str(tmp_path)):
+        pass
