@@ -6,7 +6,7 @@ start without JAX):
     config = jtroac.Config(env="hopper", total_steps=300_000, num_envs=16)   # validated
     agents = jtroac.make_agents(("sac", "oac", "troac"), seeds=5, delta=(5.0, 23.53))
     rows = jtroac.train_agents(config, agents, run_dir="runs/hopper", callbacks=[print])
-    returns, epochs = jtroac.evaluate_run("runs/hopper")
+    returns, epochs, _ = jtroac.evaluate_run("runs/hopper")
 
 `jtroac.make_train(config)` is the pure program (init, the jitted epoch's parts) for a loop of
 one's own; the building blocks (envs, networks, losses, learner, exploration, buffer, metrics)

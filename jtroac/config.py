@@ -12,9 +12,17 @@ import math
 import re
 
 ALGOS = ("sac", "oac", "troac")
-MJX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")
+BRAX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")  # Brax's MJX versions
+GYMNASIUM_ENVS = ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5")  # Gymnasium's own models, on MJX
+MJX_ENVS = BRAX_ENVS + GYMNASIUM_ENVS
 ENVS = MJX_ENVS + ("pendulum",)  # pendulum: a pure-JAX task that learns on a CPU in a minute
 PHYSICS = ("brax", "fast")
+# Gymnasium tasks that MJX cannot run as Gymnasium defines them, and why (jtroac.gymnasium_envs).
+NOT_ON_MJX = {
+    "Humanoid-v5": ": Humanoid-v5's model asks for MuJoCo's PGS solver, which MJX lacks",
+    "Ant-v5": ": Ant-v5's steps in MJX differ from MuJoCo's where its joints start outside their ranges; "
+              "use ant (Brax's)",
+}
 INT32_LIMIT = 2**31  # the trainer counts steps, episodes and rows in int32
 HISTOGRAM_BINS = 41  # the action histograms: 41 equal bins on [-1, 1]
 
@@ -35,7 +43,7 @@ def group_of(agent: str) -> str:
 
 
 def default_episode_length(env: str) -> int:
-    """Gym's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1."""
+    """Gymnasium's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1."""
     return 200 if env == "pendulum" else 1000
 
 
@@ -81,7 +89,8 @@ class Config:
         self._validate()
 
     def _validate(self):
-        check(self.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {self.env!r}")
+        check(self.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {self.env!r}"
+              + NOT_ON_MJX.get(self.env, ""))
         error = physics_error(self.env, self.physics)
         check(error is None, error)
         check(self.num_envs >= 1, f"--num-envs must be >= 1, got {self.num_envs}")

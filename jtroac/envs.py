@@ -1,4 +1,4 @@
-"""Environments: Brax's MJX locomotion tasks, a pure-JAX pendulum, and our own auto-reset.
+"""Environments: Brax's MJX locomotion tasks, Gymnasium's on MJX (jtroac.gymnasium_envs), a pure-JAX pendulum, and our own auto-reset.
 
 Brax's AutoResetWrapper restores one cached start state (google/brax#167, #275), overwrites
 the final observation with the first one, and sets `done` at a time limit too. Ours draws a
@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jtroac.config import ENVS, check, physics_error
+from jtroac.config import ENVS, GYMNASIUM_ENVS, check, physics_error
 
 
 def _import_brax_base():
@@ -82,9 +82,14 @@ def make_env(name: str, physics: str = "brax") -> Env:
     check(error is None, error)
     if name == "pendulum":
         return Pendulum()
-    from brax import envs as brax_envs  # deferred: importing MJX is slow and pendulum needs none
+    if name in GYMNASIUM_ENVS:
+        from jtroac.gymnasium_envs import GymnasiumTask
 
-    env = brax_envs.get_environment(name, backend="mjx")
+        env = GymnasiumTask(name)
+    else:
+        from brax import envs as brax_envs  # deferred: importing MJX is slow and pendulum needs none
+
+        env = brax_envs.get_environment(name, backend="mjx")
     if physics == "fast":
         import mujoco
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import tyro
 
-from jtroac.config import INT32_LIMIT, ConfigError, check
+from jtroac.config import GYMNASIUM_ENVS, INT32_LIMIT, ConfigError, check
 
 
 @dataclasses.dataclass
@@ -30,11 +30,22 @@ class Args:
     """Seed of the evaluation episodes' start states."""
     physics: Optional[str] = None
     """Solver settings to roll out under, brax or fast (default: the run's own)."""
+    gymnasium: bool = False
+    """Also roll the policies out in Gymnasium's own environment (C MuJoCo, on the CPU), for runs on
+    Hopper-v5, HalfCheetah-v5 or Walker2d-v5: where others measure theirs."""
 
 
-def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None):
-    """({agent name: returns [episodes]}, epochs done) of the latest checkpoint's policies; a
-    ConfigError (one line) for an option that does not fit the run or a run that cannot be read."""
+class Evaluation(NamedTuple):
+    returns: dict  # {agent name: returns [episodes]} in the MJX environment
+    epochs: int  # of the checkpoint evaluated
+    gymnasium: dict | None  # the same in Gymnasium's own environment, where asked for
+
+
+def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None,
+                 gymnasium: bool = False) -> Evaluation:
+    """The deterministic returns of the latest checkpoint's policies; a ConfigError (one line)
+    for an option that does not fit the run or a run that cannot be read. With `gymnasium`, also
+    in Gymnasium's own environment (runs on Hopper-v5, HalfCheetah-v5 or Walker2d-v5)."""
     import jax
     import numpy as np
 
@@ -44,6 +55,9 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
     from jtroac.sweep import stack
 
     saved = read_config(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
+    env = saved["config"]["env"]
+    check(not gymnasium or env in GYMNASIUM_ENVS, f"--gymnasium rolls out in Gymnasium's own environment, which "
+          f"jtroac offers for {', '.join(GYMNASIUM_ENVS)}; {run_dir} trained on {env}")
     check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
     config, agents = config_of(saved)
     if episodes is not None:
@@ -72,20 +86,61 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
                               "it") from None
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
     returns = np.asarray(jax.jit(jax.vmap(program.evaluate))(policy["actor"], policy["obs_stats"], keys))
-    return {a.name: returns[i] for i, a in enumerate(agents)}, step
+    theirs = in_gymnasium(program, policy, config, [a.name for a in agents], seed) if gymnasium else None
+    return Evaluation({a.name: returns[i] for i, a in enumerate(agents)}, step, theirs)
+
+
+def in_gymnasium(program, policy, config, names: list[str], seed: int = 12345) -> dict:
+    """{agent name: returns [eval_episodes]} of the deterministic policies in Gymnasium's own
+    environment (C MuJoCo, float64, its TimeLimit at the run's episode length), one episode after
+    another, episode i from Gymnasium's reset(seed=seed + i)."""
+    import gymnasium
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jtroac import normalizer
+
+    env = gymnasium.make(config.env, max_episode_steps=config.episode_length)
+
+    @jax.jit
+    def act(actor_params, obs_stats, obs):
+        if config.normalize_observations:
+            obs = normalizer.normalize(obs_stats, obs)
+        return jnp.tanh(program.nets.actor.apply(actor_params, obs)[0])
+
+    returns = {}
+    for i, name in enumerate(names):
+        params, stats = jax.tree_util.tree_map(lambda x: x[i], (policy["actor"], policy["obs_stats"]))
+        totals = []
+        for episode in range(config.eval_episodes):
+            obs, _ = env.reset(seed=seed + episode)
+            total, done = 0.0, False
+            while not done:
+                action = np.asarray(act(params, stats, jnp.asarray(obs, jnp.float32)), np.float64)
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total, done = total + reward, terminated or truncated
+            totals.append(total)
+        returns[name] = np.array(totals)
+    env.close()
+    return returns
 
 
 def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv, prog="python -m jtroac.evaluate")
     try:
-        returns, step = evaluate_run(args.run_dir, args.episodes, args.seed, args.physics)
+        returns, step, theirs = evaluate_run(args.run_dir, args.episodes, args.seed, args.physics, args.gymnasium)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    theirs = theirs or {}
     physics = f" under --physics {args.physics}" if args.physics else ""
     print(f"policies after epoch {step} of {args.run_dir}{physics}")
     for name, values in returns.items():
-        print(f"{name}: return {values.mean():.1f} +- {values.std():.1f} over {len(values)} episodes")
+        line = f"{name}: return {values.mean():.1f} +- {values.std():.1f} over {len(values)} episodes (MJX)"
+        if name in theirs:
+            line += f"; in Gymnasium {theirs[name].mean():.1f} +- {theirs[name].std():.1f}"
+        print(line)
     return 0
 
 

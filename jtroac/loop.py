@@ -1,4 +1,5 @@
-"""The host loop: epochs of the compiled program, evaluation, checkpoints, divergence, time limit.
+"""The host loop: epochs of the compiled program, evaluation, checkpoints, divergence, time
+limit, and stopping cleanly on Ctrl-C or SIGTERM.
 
 Control returns to the host only between epochs. After each, the loop hands an EpochRecord to
 every callback, in the manner of brax's `progress_fn`: the run directory's writer
@@ -22,7 +23,8 @@ import numpy as np
 from jtroac import checkpoint
 from jtroac.config import Config, check
 from jtroac.program import FINITE_STATE, compile_epoch
-from jtroac.rundir import RunDirError, RunWriter, cause, checkpoint_dir, epoch_rows, owned
+from jtroac.progress import ProgressLine
+from jtroac.rundir import RunDirError, RunWriter, cause, checkpoint_dir, epoch_rows, latest_checkpoint, owned
 from jtroac.sharding import gather
 from jtroac.sweep import Agent
 
@@ -89,8 +91,6 @@ def what_is_kept(run_dir: str | None, resumable_hint: bool = True) -> str:
     message, with the command that resumes it where it can be resumed. Whether that checkpoint
     holds the replay buffers is its own record: a resumed run may save without them, yet stop
     before its first save."""
-    from jtroac.rundir import latest_checkpoint
-
     kept = latest_checkpoint(run_dir) if run_dir else None
     if not kept:
         return "no checkpoint was saved"
@@ -203,99 +203,92 @@ def train_agents(
     Interrupted. `compiler_options`: see program.compile_epoch.
     """
     check_options(checkpoint_every, time_limit_s, checkpoint_buffer)
+    agents = list(agents)
     with contextlib.ExitStack() as scope:
         # Several hosts share one run directory: the first alone owns and writes its files
         # (orbax's checkpoints take every process, each saving its own shards).
         if run_dir is not None and jax.process_index() == 0:
             scope.enter_context(owned(run_dir, "--resume" if resume else "--out"))
         stop = scope.enter_context(StopRequests())
-        return _epochs(config, list(agents), run_dir, callbacks, log, env, checkpoint_every, checkpoint_buffer,
-                       resume, extra, time_limit_s, compiler_options, stop)
+        started = time.perf_counter()
+        callbacks = [ProgressLine(log)] if callbacks is None else list(callbacks)
+        keeps_checkpoints = run_dir is not None and bool(checkpoint_every or resume or time_limit_s)
+        mngr = checkpoint.manager(checkpoint_dir(run_dir)) if keeps_checkpoints else None
+        start_epoch = checkpoint.latest(mngr) if resume else None
+        if resume and start_epoch is None:
+            # It stopped before its first checkpoint was complete: from the start, it trains as it would have.
+            log(f"{run_dir} holds no complete checkpoint: training it again from its start")
+        if start_epoch is not None:  # checked before the minute of compilation
+            with _unreadable_refused(run_dir):
+                with_buffer = checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]
+            if not with_buffer:
+                raise RunDirError(
+                    f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
+                    "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
+                )
+            if start_epoch >= config.num_epochs:  # nothing to train: say so rather than compile and exit
+                log(f"{run_dir} is already complete: all {config.num_epochs} epochs are done "
+                    "(a larger --steps lengthens it)")
+                return []
+        compiled = compile_epoch(config, agents, env, compiler_options=compiler_options)
+        states, hparams = compiled.states, compiled.hparams
+        # states is now the only reference to the initial state: the first epoch donates it, and a
+        # resume frees it before reading.
+        compiled = compiled._replace(states=None)
+        if start_epoch is not None:
+            like, states = checkpoint.abstract(states), None
+            states = _restore(mngr, run_dir, start_epoch, like)
+            log(f"resumed from the checkpoint after epoch {start_epoch}")
+        if run_dir is not None and jax.process_index() == 0:
+            writer = _written("the run directory", lambda: RunWriter(run_dir, config, agents, extra,
+                                                                      resume_epoch=(start_epoch or 0) if resume else None))
+            callbacks.insert(0, writer)
+        log(f"compiled {len(agents)} agent(s) on {compiled.num_devices} device(s) in {compiled.compile_seconds:.1f} s")
+        rows = []
+        num_epochs = config.num_epochs
+        for epoch in range(start_epoch or 0, num_epochs):
+            start = time.perf_counter()
+            states = jax.block_until_ready(compiled.train_steps(states, hparams, jnp.int32(epoch * config.steps_per_epoch)))
+            train_s = time.perf_counter() - start
+            states, summaries = compiled.finish_epoch(states)
+            summaries = gather(summaries)
+            state_finite = summaries.pop(FINITE_STATE)
+            seconds = time.perf_counter() - start
+            env_steps = (epoch + 1) * config.epoch_steps
+            timing = {  # rundir.TIMING's columns
+                "epoch_seconds": seconds,
+                "train_seconds": train_s,
+                "eval_seconds": seconds - train_s,
+                "compile_seconds": compiled.compile_seconds,
+                "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
+            }
+            new_rows = epoch_rows(agents, epoch, env_steps, timing, summaries)
+            rows.extend(new_rows)
+            record = EpochRecord(epoch, num_epochs, env_steps, agents, summaries, timing, new_rows)
+            done = epoch + 1
 
+            def kept():
+                return what_is_kept(run_dir if mngr else None, resumable_hint=False)
 
-def _epochs(config, agents, run_dir, callbacks, log, env, checkpoint_every, checkpoint_buffer, resume, extra,
-            time_limit_s, compiler_options, stop: StopRequests) -> list[dict]:
-    from jtroac.progress import ProgressLine
-
-    started = time.perf_counter()
-    callbacks = [ProgressLine(log)] if callbacks is None else list(callbacks)
-    keeps_checkpoints = run_dir is not None and bool(checkpoint_every or resume or time_limit_s)
-    mngr = checkpoint.manager(checkpoint_dir(run_dir)) if keeps_checkpoints else None
-    start_epoch = checkpoint.latest(mngr) if resume else None
-    if resume and start_epoch is None:
-        # It stopped before its first checkpoint was complete: from the start, it trains as it would have.
-        log(f"{run_dir} holds no complete checkpoint: training it again from its start")
-    if start_epoch is not None:  # checked before the minute of compilation
-        with _unreadable_refused(run_dir):
-            with_buffer = checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]
-        if not with_buffer:
-            raise RunDirError(
-                f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
-                "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
-            )
-        if start_epoch >= config.num_epochs:  # nothing to train: say so rather than compile and exit
-            log(f"{run_dir} is already complete: all {config.num_epochs} epochs are done "
-                "(a larger --steps lengthens it)")
-            return []
-    compiled = compile_epoch(config, agents, env, compiler_options=compiler_options)
-    states, hparams = compiled.states, compiled.hparams
-    # states is now the only reference to the initial state: the first epoch donates it, and a
-    # resume frees it before reading.
-    compiled = compiled._replace(states=None)
-    if start_epoch is not None:
-        like, states = checkpoint.abstract(states), None
-        states = _restore(mngr, run_dir, start_epoch, like)
-        log(f"resumed from the checkpoint after epoch {start_epoch}")
-    if run_dir is not None and jax.process_index() == 0:
-        writer = _written("the run directory", lambda: RunWriter(run_dir, config, agents, extra,
-                                                                  resume_epoch=(start_epoch or 0) if resume else None))
-        callbacks.insert(0, writer)
-    log(f"compiled {len(agents)} agent(s) on {compiled.num_devices} device(s) in {compiled.compile_seconds:.1f} s")
-    rows = []
-    num_epochs = config.num_epochs
-    for epoch in range(start_epoch or 0, num_epochs):
-        start = time.perf_counter()
-        states = jax.block_until_ready(compiled.train_steps(states, hparams, jnp.int32(epoch * config.steps_per_epoch)))
-        train_s = time.perf_counter() - start
-        states, summaries = compiled.finish_epoch(states)
-        summaries = gather(summaries)
-        state_finite = summaries.pop(FINITE_STATE)
-        seconds = time.perf_counter() - start
-        env_steps = (epoch + 1) * config.epoch_steps
-        timing = {  # rundir.TIMING's columns
-            "epoch_seconds": seconds,
-            "train_seconds": train_s,
-            "eval_seconds": seconds - train_s,
-            "compile_seconds": compiled.compile_seconds,
-            "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
-        }
-        new_rows = epoch_rows(agents, epoch, env_steps, timing, summaries)
-        rows.extend(new_rows)
-        record = EpochRecord(epoch, num_epochs, env_steps, agents, summaries, timing, new_rows)
-        done = epoch + 1
-
-        def kept():
-            return what_is_kept(run_dir if mngr else None, resumable_hint=False)
-
-        try:
-            _written(f"the run's files of epoch {done}", lambda: [callback(record) for callback in callbacks])
-            check_finite(agents, epoch, summaries, state_finite)
-        except (Diverged, WriteFailed) as error:
-            raise type(error)(f"{error}; stopping: {kept()}") from None
-        out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
-        # Every run that keeps checkpoints saves its end, even with checkpoint_every 0: else its
-        # latest checkpoint would lag its metrics, and a resume would train the last epochs again.
-        # So does a run asked to stop, which loses nothing then.
-        scheduled = done == num_epochs or (checkpoint_every and done % checkpoint_every == 0)
-        if mngr is not None and (scheduled or out_of_time or stop.signum is not None):
             try:
-                _written(f"the checkpoint after epoch {done}", lambda: checkpoint.save(mngr, done, states,
-                                                                                      checkpoint_buffer))
-            except WriteFailed as error:
-                raise WriteFailed(f"{error}; stopping: {kept()}") from None
-        if stop.signum is not None and done < num_epochs:
-            raise Interrupted(stop.signum, after_epoch=done)
-        if out_of_time:
-            log(f"stopping after epoch {done} at the time limit; {how_to_continue(run_dir)}")
-            break
-    return rows
+                _written(f"the run's files of epoch {done}", lambda: [callback(record) for callback in callbacks])
+                check_finite(agents, epoch, summaries, state_finite)
+            except (Diverged, WriteFailed) as error:
+                raise type(error)(f"{error}; stopping: {kept()}") from None
+            out_of_time = time_limit_s is not None and time.perf_counter() - started > time_limit_s and done < num_epochs
+            # Every run that keeps checkpoints saves its end, even with checkpoint_every 0: else its
+            # latest checkpoint would lag its metrics, and a resume would train the last epochs again.
+            # So does a run asked to stop, which loses nothing then.
+            scheduled = done == num_epochs or (checkpoint_every and done % checkpoint_every == 0)
+            if mngr is not None and (scheduled or out_of_time or stop.signum is not None):
+                try:
+                    _written(f"the checkpoint after epoch {done}", lambda: checkpoint.save(mngr, done, states,
+                                                                                          checkpoint_buffer))
+                except WriteFailed as error:
+                    raise WriteFailed(f"{error}; stopping: {kept()}") from None
+            if stop.signum is not None and done < num_epochs:
+                raise Interrupted(stop.signum, after_epoch=done)
+            if out_of_time:
+                log(f"stopping after epoch {done} at the time limit; {how_to_continue(run_dir)}")
+                break
+        return rows

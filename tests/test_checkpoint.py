@@ -296,7 +296,7 @@ def test_policy_only_checkpoints_are_smaller_evaluate_and_refuse_to_resume(tmp_p
     assert main(["--algo", "sac", "troac", *SMALL, *filled, "--out", str(full)]) == 0
     size = lambda d: sum(f.stat().st_size for f in (d / "checkpoints").rglob("*") if f.is_file())
     assert size(full) - size(out) > 50_000
-    returns, _ = evaluate(str(out))
+    returns, _, _ = evaluate(str(out))
     assert set(returns) == {"sac-seed0", "troac-seed0"} and all(np.isfinite(r).all() for r in returns.values())
     capsys.readouterr()
     assert main(["--resume", str(out)]) == 2

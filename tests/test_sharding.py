@@ -36,7 +36,7 @@ def test_four_devices_train_the_same_agents_as_one(tmp_path):
     a, b = learning_metrics(tmp_path / "four"), learning_metrics(tmp_path / "one")
     pd.testing.assert_frame_equal(a, b, rtol=1e-4, atol=1e-4)
     assert jax.device_count() == 1
-    returns, epochs = evaluate(str(tmp_path / "four"))
+    returns, epochs, _ = evaluate(str(tmp_path / "four"))
     assert epochs == 2 and len(returns) == 4 and all(np.isfinite(r).all() for r in returns.values())
 
 

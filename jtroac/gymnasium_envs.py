@@ -1,0 +1,136 @@
+"""Gymnasium's MuJoCo locomotion tasks (v5), on MJX: the tasks the paper and published SAC curves use.
+
+Each task loads the model file that the installed `gymnasium` package ships, with its own
+options (integrator, solver, timestep), and follows Gymnasium's v5 code: frame skip,
+observation (the x position excluded, velocities clipped where Gymnasium clips them), reward
+terms, healthy and termination rules, and reset noise. The time limit (1000 steps) is jtroac's
+AutoReset, as Gymnasium's TimeLimit wrapper. The one difference is arithmetic: MJX computes in
+float32, MuJoCo in float64 (tests/test_gymnasium_envs.py checks them step for step against
+Gymnasium's own environments).
+
+Not offered: Humanoid-v5, whose model asks for MuJoCo's PGS solver, which MJX lacks; and
+Ant-v5, whose steps in MJX differ from MuJoCo's by up to 0.9 in a velocity within one step
+where its ankles start outside their joint ranges (as every episode does), far beyond float32's
+error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import jax
+import jax.numpy as jnp
+
+from jtroac.envs import Env, State
+
+# Gymnasium's v5 defaults, task by task (gymnasium/envs/mujoco/*_v5.py).
+@dataclasses.dataclass(frozen=True)
+class Task:
+    xml: str
+    frame_skip: int
+    ctrl_cost_weight: float
+    reset_noise_scale: float
+    qvel_noise: str  # "uniform" or "normal" (scaled by reset_noise_scale)
+    clip_qvel: float | None = None  # Hopper and Walker2d clip velocities in the observation
+    healthy_reward: float = 0.0
+    healthy_z: tuple[float, float] | None = None  # open intervals
+    healthy_angle: tuple[float, float] | None = None
+    healthy_state: tuple[float, float] | None = None  # Hopper: every entry of qpos[2:], qvel
+
+
+TASKS = {
+    "Hopper-v5": Task("hopper.xml", 4, 1e-3, 5e-3, "uniform", clip_qvel=10.0, healthy_reward=1.0,
+                      healthy_z=(0.7, float("inf")), healthy_angle=(-0.2, 0.2), healthy_state=(-100.0, 100.0)),
+    "HalfCheetah-v5": Task("half_cheetah.xml", 5, 0.1, 0.1, "normal"),
+    "Walker2d-v5": Task("walker2d_v5.xml", 4, 1e-3, 5e-3, "uniform", clip_qvel=10.0, healthy_reward=1.0,
+                        healthy_z=(0.8, 2.0), healthy_angle=(-1.0, 1.0)),
+}
+
+
+def model_path(name: str) -> str:
+    """The model file of the installed gymnasium package."""
+    import gymnasium
+
+    return os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", TASKS[name].xml)
+
+
+class GymnasiumTask(Env):
+    """One of TASKS as a Brax-style environment (reset / step on a State) over an MJX model."""
+
+    def __init__(self, name: str, mj_model=None):
+        import mujoco
+        from mujoco import mjx
+
+        self.name, self.task = name, TASKS[name]
+        self.mj_model = mj_model if mj_model is not None else mujoco.MjModel.from_xml_path(model_path(name))
+        self.sys = mjx.put_model(self.mj_model)
+        self.init_qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32)
+        self.dt = self.mj_model.opt.timestep * self.task.frame_skip
+
+    @property
+    def observation_size(self) -> int:
+        return self.mj_model.nq - 1 + self.mj_model.nv
+
+    @property
+    def action_size(self) -> int:
+        return self.mj_model.nu
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def observe(self, data) -> jax.Array:
+        """qpos without x, and qvel, clipped where Gymnasium clips it."""
+        t = self.task
+        qvel = data.qvel if t.clip_qvel is None else jnp.clip(data.qvel, -t.clip_qvel, t.clip_qvel)
+        return jnp.concatenate([data.qpos[1:], qvel]).astype(jnp.float32)
+
+    def healthy(self, data) -> jax.Array:
+        """Gymnasium's is_healthy: the torso's height (qpos[1]) and angle (qpos[2]) in range, and
+        for Hopper every other entry of the state too."""
+        t, qpos = self.task, data.qpos
+        ok = jnp.bool_(True)
+        if t.healthy_z is not None:
+            ok &= (t.healthy_z[0] < qpos[1]) & (qpos[1] < t.healthy_z[1])
+        if t.healthy_angle is not None:
+            ok &= (t.healthy_angle[0] < qpos[2]) & (qpos[2] < t.healthy_angle[1])
+        if t.healthy_state is not None:
+            state = jnp.concatenate([qpos[2:], data.qvel])
+            ok &= ((t.healthy_state[0] < state) & (state < t.healthy_state[1])).all()
+        return ok
+
+    def state_from(self, qpos, qvel) -> State:
+        """The state at (qpos, qvel), as Gymnasium's set_state leaves it (mj_forward)."""
+        from mujoco import mjx
+
+        data = mjx.make_data(self.sys).replace(qpos=jnp.asarray(qpos, jnp.float32), qvel=jnp.asarray(qvel, jnp.float32))
+        data = mjx.forward(self.sys, data)
+        zero = jnp.float32(0.0)
+        return State(pipeline_state=data, obs=self.observe(data), reward=zero, done=zero)
+
+    def reset(self, rng: jax.Array) -> State:
+        t, m = self.task, self.mj_model
+        k_qpos, k_qvel = jax.random.split(rng)
+        s = t.reset_noise_scale
+        qpos = self.init_qpos + jax.random.uniform(k_qpos, (m.nq,), minval=-s, maxval=s)
+        if t.qvel_noise == "uniform":
+            qvel = jax.random.uniform(k_qvel, (m.nv,), minval=-s, maxval=s)
+        else:
+            qvel = s * jax.random.normal(k_qvel, (m.nv,))
+        return self.state_from(qpos, qvel)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        from mujoco import mjx
+
+        t = self.task
+        before = state.pipeline_state
+        data = before.replace(ctrl=action)
+        data = jax.lax.fori_loop(0, t.frame_skip, lambda _, d: mjx.step(self.sys, d), data)
+        x_velocity = (data.qpos[0] - before.qpos[0]) / self.dt
+        healthy = self.healthy(data)
+        # Gymnasium's forward reward (weight 1), healthy reward and control cost
+        reward = x_velocity + t.healthy_reward * healthy - t.ctrl_cost_weight * jnp.sum(action**2)
+        terminated = ~healthy if t.healthy_z is not None else jnp.bool_(False)
+        return state.replace(pipeline_state=data, obs=self.observe(data), reward=reward.astype(jnp.float32),
+                             done=terminated.astype(jnp.float32))
