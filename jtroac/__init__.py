@@ -29,9 +29,9 @@ _EXPORTS = {
     "config_of": "rundir", "learning_metrics": "rundir", "read_metrics": "rundir",
     "evaluate_run": "evaluate",
 }
-_MODULES = ("buffer", "checkpoint", "cli", "config", "envs", "evaluate", "exploration", "hparams", "learner", "loop",
-            "losses", "metrics", "networks", "normalizer", "plot", "program", "progress", "rundir", "sharding",
-            "sweep")
+_MODULES = ("brax_base", "buffer", "checkpoint", "cli", "config", "envs", "evaluate", "exploration",
+            "gymnasium_envs", "hparams", "learner", "loop", "losses", "metrics", "networks", "normalizer", "plot",
+            "program", "progress", "rundir", "sharding", "sweep")
 
 __all__ = sorted(_EXPORTS)
 

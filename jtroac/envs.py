@@ -8,32 +8,14 @@ separates termination (not bootstrapped) from truncation at the time limit (boot
 
 from __future__ import annotations
 
-import contextlib
-import io
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jtroac.brax_base import Env, State
 from jtroac.config import ENVS, GYMNASIUM_ENVS, check, physics_error
-
-
-def _import_brax_base():
-    """brax.envs.base, without the two lines MJX prints on import when its optional Warp backend
-    is not installed ("Failed to import warp", "Failed to import mujoco_warp"): jtroac runs MJX's
-    JAX implementation, so they say nothing. Anything else printed is passed on."""
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        from brax.envs import base
-    for line in printed.getvalue().splitlines():
-        if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
-            print(line)
-    return base
-
-
-_brax_base = _import_brax_base()
-Env, State = _brax_base.Env, _brax_base.State
 
 
 class Pendulum(Env):

@@ -22,7 +22,8 @@ import os
 import jax
 import jax.numpy as jnp
 
-from jtroac.envs import Env, State
+from jtroac.brax_base import Env, State
+
 
 # Gymnasium's v5 defaults, task by task (gymnasium/envs/mujoco/*_v5.py).
 @dataclasses.dataclass(frozen=True)
