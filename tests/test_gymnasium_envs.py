@@ -35,24 +35,17 @@ def close(ours, theirs, tolerance):
     return np.all(np.abs(ours - theirs) <= tolerance * (1.0 + np.abs(theirs)))
 
 
-@pytest.fixture(scope="module", params=GYMNASIUM_ENVS)
-def pair(request):
-    name = request.param
-    ours = make_env(name)
-    theirs = gymnasium.make(name)
-    yield name, ours, jax.jit(ours.step), theirs
-    theirs.close()
-
-
 @pytest.mark.slow
-def test_each_step_matches_gymnasium_from_the_same_state(pair):
+@pytest.mark.parametrize("name", GYMNASIUM_ENVS)
+def test_the_task_steps_as_gymnasiums_own(name):
+    """Re-synced every step for 200 steps, then free-running from one start: one compilation."""
     from mujoco import mjx
 
-    name, ours, step, theirs = pair
-    base = theirs.unwrapped
+    ours, theirs = make_env(name), gymnasium.make(name)
+    step, base = jax.jit(ours.step), theirs.unwrapped
     obs, _ = theirs.reset(seed=0)
     rng = np.random.default_rng(0)
-    episodes, terminations = 0, 0
+    terminations = 0
     for t in range(STEPS):
         data = mjx.put_data(base.model, base.data)  # the whole MuJoCo state, re-synced every step
         state = State(pipeline_state=data, obs=ours.observe(data), reward=jnp.float32(0), done=jnp.float32(0))
@@ -66,15 +59,9 @@ def test_each_step_matches_gymnasium_from_the_same_state(pair):
         terminations += terminated
         if terminated or truncated:
             obs, _ = theirs.reset(seed=t)
-            episodes += 1
     if name != "HalfCheetah-v5":  # it never terminates; the others fall under random actions
         assert terminations > 0, "the random actions never ended an episode: termination went untested"
 
-
-@pytest.mark.slow
-def test_free_running_trajectories_agree_for_a_short_horizon(pair):
-    name, ours, step, theirs = pair
-    base = theirs.unwrapped
     obs, _ = theirs.reset(seed=1)
     state = ours.state_from(base.data.qpos, base.data.qvel)  # the same start, then each on its own
     assert close(state.obs, obs, TOLERANCE)
@@ -86,6 +73,7 @@ def test_free_running_trajectories_agree_for_a_short_horizon(pair):
         assert close(state.obs, obs, FREE_TOLERANCE), (name, t, np.abs(np.asarray(state.obs) - obs).max())
         if terminated:
             break
+    theirs.close()
 
 
 def test_reset_draws_gymnasiums_noise_around_the_models_initial_state():
