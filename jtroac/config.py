@@ -13,15 +13,13 @@ import re
 
 ALGOS = ("sac", "oac", "troac")
 BRAX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")  # Brax's MJX versions
-GYMNASIUM_ENVS = ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5")  # Gymnasium's own models, on MJX
+GYMNASIUM_ENVS = ("Hopper-v5", "HalfCheetah-v5", "Ant-v5", "Walker2d-v5")  # Gymnasium's own models, on MJX
 MJX_ENVS = BRAX_ENVS + GYMNASIUM_ENVS
 ENVS = MJX_ENVS + ("pendulum",)  # pendulum: a pure-JAX task that learns on a CPU in a minute
 PHYSICS = ("brax", "fast")
 # Gymnasium tasks that MJX cannot run as Gymnasium defines them, and why (jtroac.gymnasium_envs).
 NOT_ON_MJX = {
     "Humanoid-v5": ": Humanoid-v5's model asks for MuJoCo's PGS solver, which MJX lacks",
-    "Ant-v5": ": Ant-v5's steps in MJX differ from MuJoCo's where its joints start outside their ranges; "
-              "use ant (Brax's)",
 }
 INT32_LIMIT = 2**31  # the trainer counts steps, episodes and rows in int32
 HISTOGRAM_BINS = 41  # the action histograms: 41 equal bins on [-1, 1]

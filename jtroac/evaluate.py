@@ -32,7 +32,7 @@ class Args:
     """Solver settings to roll out under, brax or fast (default: the run's own)."""
     gymnasium: bool = False
     """Also roll the policies out in Gymnasium's own environment (C MuJoCo, on the CPU), for runs on
-    Hopper-v5, HalfCheetah-v5 or Walker2d-v5: where others measure theirs."""
+    Hopper-v5, HalfCheetah-v5, Ant-v5 or Walker2d-v5: where others measure theirs."""
 
 
 class Evaluation(NamedTuple):
@@ -45,7 +45,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
                  gymnasium: bool = False) -> Evaluation:
     """The deterministic returns of the latest checkpoint's policies; a ConfigError (one line)
     for an option that does not fit the run or a run that cannot be read. With `gymnasium`, also
-    in Gymnasium's own environment (runs on Hopper-v5, HalfCheetah-v5 or Walker2d-v5)."""
+    in Gymnasium's own environment (runs on Hopper-v5, HalfCheetah-v5, Ant-v5 or Walker2d-v5)."""
     import jax
     import numpy as np
 

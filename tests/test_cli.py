@@ -59,7 +59,7 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
     "options, fragment",
     [
         (["--env", "cartpole"], "--env must be one of hopper, halfcheetah, ant, walker2d, humanoid, Hopper-v5, "
-                                "HalfCheetah-v5, Walker2d-v5, pendulum"),
+                                "HalfCheetah-v5, Ant-v5, Walker2d-v5, pendulum"),
         (["--algo", "ddpg"], "--algo must be one or more of sac, oac, troac"),
         (["--alpha", "1.5"], "--alpha must be in (0, 1)"),
         (["--alpha", "0"], "--alpha must be in (0, 1)"),

@@ -4,12 +4,13 @@
 Tolerances. MJX computes in float32 (about 6e-8 relative per operation) and MuJoCo in float64;
 one environment step is 4 or 5 physics substeps, each with a Newton solve of the contacts and
 joint limits, which amplifies rounding where a contact or a limit engages. Over 200 re-synced
-steps the largest error measured was 4.5e-6 (Hopper), 1.1e-4 (HalfCheetah) and 4.7e-5 (Walker2d)
-relative to 1 + |value|; the bound, 1e-3, leaves ten times that, and a real difference of the
-task (a reward term, a clipped velocity, a missed termination) is far larger. Free-running, the
-float32 and float64 trajectories part at contacts: Hopper's and Walker2d's stayed within 1e-4
-for 30 steps, HalfCheetah's reached 7e-3 by step 9 and 0.2 by step 12 (seeds 0-2), so they are
-compared for 8 steps within 2e-2.
+steps the largest error measured was 4.5e-6 (Hopper), 1.1e-4 (HalfCheetah), 1.8e-4 (Ant, in its
+contact forces) and 4.7e-5 (Walker2d) relative to 1 + |value|; the bound, 1e-3, leaves five
+times that, and a real difference of the task (a reward term, a clipped velocity, a missed
+termination, a contact framed otherwise) is far larger. Free-running, the float32 and float64
+trajectories part at contacts: Hopper's, Ant's and Walker2d's stayed within 2e-4 for 30 steps,
+HalfCheetah's reached 7e-3 by step 9 and 0.2 by step 12 (seeds 0-2), so they are compared for 8
+steps within 2e-2.
 """
 
 import re
@@ -43,6 +44,7 @@ def test_the_task_steps_as_gymnasiums_own(name):
 
     ours, theirs = make_env(name), gymnasium.make(name)
     step, base = jax.jit(ours.step), theirs.unwrapped
+    assert (ours.observation_size,) == theirs.observation_space.shape  # Ant's: 13 + 14 + 78 contact forces
     obs, _ = theirs.reset(seed=0)
     rng = np.random.default_rng(0)
     terminations = 0
@@ -78,20 +80,19 @@ def test_the_task_steps_as_gymnasiums_own(name):
 
 def test_reset_draws_gymnasiums_noise_around_the_models_initial_state():
     env = make_env("Hopper-v5")
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 64))
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 64))
     qpos0 = env.mj_model.qpos0
     offsets = np.asarray(states.pipeline_state.qpos) - qpos0
     assert np.abs(offsets).max() <= 5e-3 and np.abs(np.asarray(states.pipeline_state.qvel)).max() <= 5e-3
     assert env.observation_size == 11 and env.action_size == 3 and states.obs.shape == (64, 11)
 
 
-@pytest.mark.parametrize("name", ["Ant-v5", "Humanoid-v5"])
-def test_a_gymnasium_task_mjx_cannot_run_as_defined_is_refused_with_the_reason(name):
+def test_a_gymnasium_task_mjx_cannot_run_as_defined_is_refused_with_the_reason():
     from jtroac.config import Config
 
     with pytest.raises(ConfigError) as error:
-        Config(env=name)
-    assert "MJX" in str(error.value) and "\n" not in str(error.value)
+        Config(env="Humanoid-v5")
+    assert "MJX" in str(error.value) and "PGS" in str(error.value) and "\n" not in str(error.value)
 
 
 @pytest.mark.slow
@@ -118,4 +119,4 @@ def test_gymnasium_rollouts_are_refused_for_the_brax_tasks(tmp_path, capsys):
     assert evaluate_main([str(tmp_path), "--gymnasium"]) == 2
     assert capsys.readouterr().err.strip() == (
         "error: --gymnasium rolls out in Gymnasium's own environment, which jtroac offers for Hopper-v5, "
-        f"HalfCheetah-v5, Walker2d-v5; {tmp_path} trained on hopper")
+        f"HalfCheetah-v5, Ant-v5, Walker2d-v5; {tmp_path} trained on hopper")
