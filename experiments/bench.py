@@ -1,6 +1,6 @@
 """Side-by-side throughput on one GPU: raw MJX, Brax's SAC trainer, and jtroac at the same settings.
 
-    python experiments/bench.py --parts paper,sweep,brax,fast,xla,learner,search,ceiling,profile --out DIR
+    python experiments/bench.py --parts paper,sweep,brax,fast,xla,learner,search,ceiling,twins,profile --out DIR
 
 Writes DIR/bench.json and DIR/bench.md. Every figure is steady state (after compilation and,
 for Brax, after prefill); compile times are reported apart. Brax's SAC trainer calls
@@ -99,25 +99,32 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: 
     """Env steps/s with random actions in a jitted lax.scan (no learner), the env stepped as
     `variant` (VARIANTS) says. "on demand" is the trainer's path now (jtroac.program.reset_finished:
     a cond, skipped on steps where no episode ended)."""
+    rollout, start, keys, row = ceiling_rollout(env_name, batch, physics, steps, variant)
+    return time_ceiling(rollout, start(keys), row)
+
+
+def ceiling_rollout(env_name: str, batch: int, physics: str, steps: int = 200, variant: str = "none"):
+    """(rollout, start, keys, row): what `ceiling` times, jitted but not yet compiled; start(keys)
+    is the rollout's first state."""
     step_keeping_types, reset_finished = jtroac.envs.step_keeping_types, jtroac.program.reset_finished
 
     raw = jtroac.envs.make_env(env_name, physics)
     env = jtroac.envs.AutoReset(raw, 1000)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)[None]  # [1 agent, batch]
     if variant == "none":
-        state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys).inner
+        start = jax.jit(lambda k: jax.vmap(jax.vmap(env.reset))(k).inner)
         one_step = jax.vmap(jax.vmap(lambda s, a: step_keeping_types(raw, s, a)))
     elif variant == "every step":
-        state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
+        start = jax.jit(jax.vmap(jax.vmap(env.reset)))
         one_step = jax.vmap(jax.vmap(lambda s, a: env.step(s, a)[0]))
     elif variant == "on demand":
-        state = jax.jit(jax.vmap(jax.vmap(env.reset)))(keys)
+        start = jax.jit(jax.vmap(jax.vmap(env.reset)))
 
         def one_step(s, a):
             s, transition = jax.vmap(jax.vmap(env.step_without_reset))(s, a)
             return reset_finished(env, s, transition.done)
     elif variant == "one vmap":
-        state = jax.jit(jax.vmap(env.reset))(keys[0]).inner
+        start = jax.jit(lambda k: jax.vmap(env.reset)(k[0]).inner)
 
         def one_step(s, a):
             return jax.vmap(lambda s, a: step_keeping_types(raw, s, a))(s, a[0])
@@ -125,8 +132,8 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: 
         from brax.envs.wrappers.training import wrap
 
         wrapped = wrap(raw, episode_length=1000)
-        starts = jax.vmap(lambda k: jax.random.split(k)[1])(keys[0])  # AutoReset.reset's: the same first states
-        state = jax.jit(wrapped.reset)(starts)
+        # AutoReset.reset's keys: the same first states
+        start = jax.jit(lambda k: wrapped.reset(jax.vmap(lambda k: jax.random.split(k)[1])(k[0])))
 
         def one_step(s, a):
             return step_keeping_types(wrapped, s, a[0])
@@ -139,13 +146,50 @@ def ceiling(env_name: str, batch: int, physics: str, steps: int = 200, variant: 
             return one_step(state, jax.random.uniform(k, (1, batch, env.action_size), minval=-1, maxval=1)), None
         return jax.lax.scan(one, state, jax.random.split(key, steps))[0]
 
+    label = f"ceiling b{batch} {physics}" + ("" if variant == "none" else f", {variant}")
+    return rollout, start, keys, {"part": label, "batch": batch, "steps": steps}
+
+
+def time_ceiling(rollout, state, row: dict) -> dict:
     first_call_s, seconds = time_steady(rollout, state)
     final = rollout(state, jax.random.PRNGKey(0))
     # The variants step the same env with the same actions: equal sums where no episode ended.
     obs_sum = float(jnp.sum((final.inner if hasattr(final, "inner") else final).obs))
-    label = f"ceiling b{batch} {physics}" + ("" if variant == "none" else f", {variant}")
-    return {"part": label, "env_steps_per_s": batch * steps / seconds, "first_call_s": first_call_s,
-            "final_obs_sum": obs_sum}
+    return {"part": row["part"], "env_steps_per_s": row["batch"] * row["steps"] / seconds,
+            "first_call_s": first_call_s, "final_obs_sum": obs_sum}
+
+
+# Each Gymnasium task and the Brax task of the same robot.
+TWINS = {"Hopper-v5": "hopper", "HalfCheetah-v5": "halfcheetah", "Ant-v5": "ant", "Walker2d-v5": "walker2d"}
+
+
+def twins(tasks, batches, physics=("brax", "fast"), steps: int = 50, big_batch_steps: int = 10) -> list[dict]:
+    """Raw env steps/s of each Gymnasium task in `tasks`, under each of `physics`, against its Brax
+    twin (under brax), at each batch. Compiling the few dozen rollouts takes longer than timing
+    them, so they compile side by side in threads (XLA's compiler releases the GIL), and then run
+    one at a time. They are traced one at a time: a Gymnasium task's tracing swaps MJX's
+    plane-capsule collider (jtroac.contact_frames), which a Brax task traced beside it would see."""
+    import concurrent.futures
+
+    lowered, rows = [], []
+    for task in tasks:
+        for batch in batches:
+            n = steps if batch <= 128 else big_batch_steps
+            for env_name, env_physics in [(TWINS[task], "brax")] + [(task, p) for p in physics]:
+                rollout, start, keys, row = ceiling_rollout(env_name, batch, env_physics, n)
+                first = jax.eval_shape(start, keys)
+                lowered.append((start.lower(keys), rollout.lower(first, jax.random.PRNGKey(1)), keys))
+                rows.append(dict(row, env=env_name, twin=TWINS[task], part=f"{env_name} {row['part']}"))
+    began = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(max(1, (os.cpu_count() or 2) - 1)) as pool:
+        compiled = list(pool.map(lambda lowering: lowering.compile(), [x for s, r, _ in lowered for x in (s, r)]))
+    compile_all_s = time.perf_counter() - began
+    results = []
+    for i, ((_, _, keys), row) in enumerate(zip(lowered, rows)):
+        start, rollout = compiled[2 * i], compiled[2 * i + 1]
+        result = time_ceiling(lambda s, k, e=rollout: e(s, k), start(keys), row)
+        results.append(dict(result, env=row["env"], twin=row["twin"], batch=row["batch"], compile_all_s=compile_all_s))
+    return results
 
 
 def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) -> dict:
@@ -504,7 +548,7 @@ def fmt(value, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
-PARTS = ("paper", "sweep", "brax", "fast", "xla", "learner", "search", "ceiling", "profile")
+PARTS = ("paper", "sweep", "brax", "fast", "xla", "learner", "search", "ceiling", "twins", "profile")
 PROFILE_REGIMES = ("paper", "brax")
 XLA_REGIMES = ("paper", "sweep", "brax")  # part xla: 1 agent at 1 env, 15 agents at 1 env, Brax's settings
 MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no pendulum
@@ -527,6 +571,8 @@ def main(argv=None):
     parser.add_argument("--xla-regimes", default=",".join(XLA_REGIMES),
                         help=f"comma-separated, of {', '.join(XLA_REGIMES)}: the runs part xla times under each "
                              "XLA setting (fewer for a shorter benchmark)")
+    parser.add_argument("--twin-batches", default="1,128,3840",
+                        help="batches of part twins (each Gymnasium task, or --env's alone, against its Brax twin)")
     parser.add_argument("--out", default="bench-out")
     parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid), run nothing")
     args = parser.parse_args(argv)
@@ -623,6 +669,13 @@ def main(argv=None):
         for states in (128, 15 * args.sweep_envs):
             for result in search_cost(args.env, states):
                 record(result)
+    if "twins" in parts:  # each Gymnasium task against its Brax twin; the twin's figure is the baseline
+        tasks = [args.env] if args.env in TWINS else list(TWINS)
+        for result in twins(tasks, [int(b) for b in args.twin_batches.split(",")]):
+            if result["env"] == result["twin"]:
+                baseline(result["part"], result)
+            else:
+                record(result, f"{result['twin']} ceiling b{result['batch']} brax")
     if "ceiling" in parts:
         for batch in (1, 15, 128, 15 * args.sweep_envs):  # batch 1 first: where jtroac trails Brax
             baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))

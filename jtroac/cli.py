@@ -28,7 +28,8 @@ class Args:
     algo: tuple[str, ...] = ("troac",)
     """sac, oac or troac; several train each (e.g. --algo sac oac troac)."""
     env: str = "hopper"
-    """hopper, halfcheetah, ant, walker2d, humanoid (MJX) or pendulum (pure JAX, for CPUs)."""
+    """Gymnasium's Hopper-v5, HalfCheetah-v5, Ant-v5, Walker2d-v5 (on MJX, to compare with the paper);
+    Brax's hopper, halfcheetah, ant, walker2d, humanoid (MJX); or pendulum (pure JAX, for CPUs)."""
     preset: str = "paper"
     """paper: Appendix B, 1 env per agent, one gradient step per env step; brax-hopper: Brax's published
     hopper settings (128 envs, --utd 0.5, batch 512, warm-up 8192, gamma 0.997, lr 6e-4, reward scale 30,
