@@ -163,23 +163,24 @@ def time_ceiling(rollout, state, row: dict) -> dict:
 TWINS = {"Hopper-v5": "hopper", "HalfCheetah-v5": "halfcheetah", "Ant-v5": "ant", "Walker2d-v5": "walker2d"}
 
 
-def twins(tasks, batches, physics=("brax", "fast"), steps: int = 50, big_batch_steps: int = 10) -> list[dict]:
-    """Raw env steps/s of each Gymnasium task in `tasks`, under each of `physics`, against its Brax
-    twin (under brax), at each batch. Compiling the few dozen rollouts takes longer than timing
-    them, so they compile side by side in threads (XLA's compiler releases the GIL), and then run
-    one at a time. They are traced one at a time: a Gymnasium task's tracing swaps MJX's
-    plane-capsule collider (jtroac.contact_frames), which a Brax task traced beside it would see."""
+def twins(task: str, batches, physics=("brax", "fast"), steps: int = 50, big_batch_steps: int = 10) -> list[dict]:
+    """Raw env steps/s of the Gymnasium task `task` under each of `physics` (fast only at batches
+    above 1, where training runs it), against its Brax twin (under brax), at each batch. Compiling
+    the rollouts takes longer than timing them, so they compile side by side in threads (XLA's
+    compiler releases the GIL), and then run one at a time. They are traced one at a time: a
+    Gymnasium task's tracing swaps MJX's plane-capsule collider (jtroac.contact_frames), which a
+    Brax task traced beside it would see."""
     import concurrent.futures
 
     lowered, rows = [], []
-    for task in tasks:
-        for batch in batches:
-            n = steps if batch <= 128 else big_batch_steps
-            for env_name, env_physics in [(TWINS[task], "brax")] + [(task, p) for p in physics]:
-                rollout, start, keys, row = ceiling_rollout(env_name, batch, env_physics, n)
-                first = jax.eval_shape(start, keys)
-                lowered.append((start.lower(keys), rollout.lower(first, jax.random.PRNGKey(1)), keys))
-                rows.append(dict(row, env=env_name, twin=TWINS[task], part=f"{env_name} {row['part']}"))
+    for batch in batches:
+        n = steps if batch <= 128 else big_batch_steps
+        runs = [(TWINS[task], "brax")] + [(task, p) for p in physics if p == "brax" or batch > 1]
+        for env_name, env_physics in runs:
+            rollout, start, keys, row = ceiling_rollout(env_name, batch, env_physics, n)
+            first = jax.eval_shape(start, keys)
+            lowered.append((start.lower(keys), rollout.lower(first, jax.random.PRNGKey(1)), keys))
+            rows.append(dict(row, env=env_name, twin=TWINS[task], part=f"{env_name} {row['part']}"))
     began = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(max(1, (os.cpu_count() or 2) - 1)) as pool:
         compiled = list(pool.map(lambda lowering: lowering.compile(), [x for s, r, _ in lowered for x in (s, r)]))
@@ -670,12 +671,12 @@ def main(argv=None):
             for result in search_cost(args.env, states):
                 record(result)
     if "twins" in parts:  # each Gymnasium task against its Brax twin; the twin's figure is the baseline
-        tasks = [args.env] if args.env in TWINS else list(TWINS)
-        for result in twins(tasks, [int(b) for b in args.twin_batches.split(",")]):
-            if result["env"] == result["twin"]:
-                baseline(result["part"], result)
-            else:
-                record(result, f"{result['twin']} ceiling b{result['batch']} brax")
+        for task in [args.env] if args.env in TWINS else list(TWINS):  # one task at a time: its records kept
+            for result in twins(task, [int(b) for b in args.twin_batches.split(",")]):
+                if result["env"] == result["twin"]:
+                    baseline(result["part"], result)
+                else:
+                    record(result, f"{result['twin']} ceiling b{result['batch']} brax")
     if "ceiling" in parts:
         for batch in (1, 15, 128, 15 * args.sweep_envs):  # batch 1 first: where jtroac trails Brax
             baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))
