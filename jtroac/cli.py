@@ -62,6 +62,8 @@ class Args:
     """Episodes of the deterministic policy tanh(mu) per evaluation, one batch, after every epoch."""
     physics: str = "brax"
     """brax: the env as Brax defines it; fast: Newton, 1 iteration, 4 line-search iterations, no Euler damping."""
+    matmul_precision: str = "default"
+    """float32 matmuls: default or high (TF32 on NVIDIA GPUs), highest (full float32, slower)."""
     delta: tuple[float, ...] = (23.5298,)
     """KL bound of the optimistic shift (Eq. 3); ignored by sac. A grid."""
     beta_ub: tuple[float, ...] = (4.66,)
@@ -186,6 +188,7 @@ def config(args: Args, agents_=None) -> Config:
         k_max=largest_k(agents_),
         physics=args.physics,
         normalize_observations=args.normalize_observations,
+        matmul_precision=args.matmul_precision,
     )
 
 

@@ -17,6 +17,9 @@ GYMNASIUM_ENVS = ("Hopper-v5", "HalfCheetah-v5", "Ant-v5", "Walker2d-v5")  # Gym
 MJX_ENVS = BRAX_ENVS + GYMNASIUM_ENVS
 ENVS = MJX_ENVS + ("pendulum",)  # pendulum: a pure-JAX task that learns on a CPU in a minute
 PHYSICS = ("brax", "fast")
+# jax's default_matmul_precision for the trainer's float32 matmuls. On NVIDIA GPUs from Ampere on,
+# default and high run them in TF32 (10-bit mantissa), highest in full float32; CPUs always do the latter.
+MATMUL_PRECISIONS = ("default", "high", "highest")
 # Gymnasium tasks that MJX cannot run as Gymnasium defines them, and why (jtroac.gymnasium_envs).
 NOT_ON_MJX = {
     "Humanoid-v5": ": Humanoid-v5's model asks for MuJoCo's PGS solver, which MJX lacks",
@@ -73,6 +76,7 @@ class Config:
     k_max: int = 10  # largest K of the run: the line-search histogram has k_max + 2 bins
     physics: str = "brax"  # 'brax' as Brax defines the env; 'fast' Brax's MJX ant solver settings
     normalize_observations: bool = False  # running mean/std of observations (Brax's option; not the paper's)
+    matmul_precision: str = "default"  # one of MATMUL_PRECISIONS
 
     def __post_init__(self):
         derived = {
@@ -91,6 +95,8 @@ class Config:
               + NOT_ON_MJX.get(self.env, ""))
         error = physics_error(self.env, self.physics)
         check(error is None, error)
+        check(self.matmul_precision in MATMUL_PRECISIONS, f"--matmul-precision must be one of "
+              f"{', '.join(MATMUL_PRECISIONS)}, got {self.matmul_precision!r}")
         check(self.num_envs >= 1, f"--num-envs must be >= 1, got {self.num_envs}")
         check(0 < self.utd < math.inf, f"--utd must be a finite number > 0, got {self.utd:g}")
         updates = self.num_envs * self.utd

@@ -9,6 +9,7 @@ Loads only the actors' parameters from the run's latest checkpoint (policy-only 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import sys
 from typing import NamedTuple, Optional
@@ -100,10 +101,12 @@ def in_gymnasium(program, policy, config, names: list[str], seed: int = 12345) -
     import numpy as np
 
     from jtroac import normalizer
+    from jtroac.program import at_matmul_precision
 
     env = gymnasium.make(config.env, max_episode_steps=config.episode_length)
 
     @jax.jit
+    @functools.partial(at_matmul_precision, config.matmul_precision)
     def act(actor_params, obs_stats, obs):
         if config.normalize_observations:
             obs = normalizer.normalize(obs_stats, obs)

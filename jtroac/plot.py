@@ -2,6 +2,9 @@
 
 - returns.png: evaluation return per environment, mean and a two-sigma band over seeds for
   each algorithm (the paper's Figure 3);
+- intervals.png: per environment and algorithm, the interquartile mean over seeds with its 95 %
+  bootstrap interval of the final return, the area under the return curve, the boundary
+  fraction and the discontinuity cost (jtroac.statistics; one seed: the point alone);
 - actions-ENV.png: density of the exploration actions, one panel per action dimension,
   algorithms overlaid, pooled over seeds and training (Figures 1, 4, 6, 7);
 - discontinuity-ENV.png: mean discontinuity cost per epoch (Figure 5);
@@ -26,6 +29,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import tyro  # noqa: E402
 
+from jtroac import statistics  # noqa: E402
 from jtroac.config import group_of  # noqa: E402
 from jtroac.rundir import Run, RunDirError, check_writable, figures_dir, file_in_the_way, read_run  # noqa: E402
 
@@ -86,6 +90,42 @@ def plot_returns(envs: dict[str, list[Run]], out: str) -> str:
         band_plot(ax, runs, "eval_return", "evaluation return")
         ax.set_title(f"{env}: mean and 2 sigma over seeds")
     return save(fig, out, "returns.png")
+
+
+INTERVAL_MEASURES = (
+    ("final return", lambda m: statistics.final_returns(m)),
+    ("area under the return curve", lambda m: statistics.areas_under_curve(m)),
+    ("boundary fraction", lambda m: statistics.training_means(m, "boundary_fraction")),
+    ("discontinuity cost", lambda m: statistics.training_means(m, "discontinuity_cost")),
+)
+
+
+def pooled_metrics(runs: list[Run]) -> pd.DataFrame:
+    """The runs' metrics in one table, each run's seeds told apart (two runs may share seed 0)."""
+    return pd.concat([r.metrics.assign(seed=r.metrics["seed"].map(lambda s, i=i: f"{i}/{s}"))
+                      for i, r in enumerate(runs)])
+
+
+def plot_intervals(envs: dict[str, list[Run]], out: str) -> str:
+    fig, axes = plt.subplots(len(envs), len(INTERVAL_MEASURES), figsize=(4.2 * len(INTERVAL_MEASURES),
+                                                                          0.6 + 1.9 * len(envs)), squeeze=False)
+    for row, (env, runs) in zip(axes, envs.items()):
+        metrics = pooled_metrics(runs)
+        for ax, (measure, scores_of) in zip(row, INTERVAL_MEASURES):
+            scores = scores_of(metrics)
+            style = styles(scores)
+            for y, (group, values) in enumerate(scores.items()):
+                if len(values) > 1:
+                    e = statistics.iqm_interval(values)
+                    ax.errorbar(e.point, y, xerr=[[e.point - e.low], [e.high - e.point]], fmt="o", capsize=4,
+                                color=style[group]["color"])
+                else:
+                    ax.plot(values[0], y, "o", color=style[group]["color"])
+            ax.set_yticks(range(len(scores)), list(scores))
+            ax.set_ylim(-0.7, len(scores) - 0.3)
+            ax.set_title(f"{env}: {measure}", fontsize=10)
+        row[0].set_ylabel("IQM [95 % CI]")
+    return save(fig, out, "intervals.png")
 
 
 def action_density(runs: list[Run]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -176,7 +216,7 @@ def plot_all(run_dirs: list[str], out: str) -> list[str]:
 
 def plot_runs(runs: list[Run], out: str) -> list[str]:
     envs = by_env(runs)
-    paths = [plot_returns(envs, out)]
+    paths = [plot_returns(envs, out), plot_intervals(envs, out)]
     for env, runs in envs.items():
         paths += [plot_actions(env, runs, out), plot_discontinuity(env, runs, out)]
         paths.append(plot_line_search(env, runs, out))

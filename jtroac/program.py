@@ -14,6 +14,7 @@ are real `lax.cond`s (not selects that would run both branches) under the agent 
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Callable, NamedTuple
 
@@ -222,7 +223,20 @@ def make_train(config: Config, env=None) -> Program:
         """One epoch of all agents: training steps, then evaluation and summaries."""
         return finish_epoch(train_steps(states, hparams, t0))
 
-    return Program(config, env, nets, init, agent_step, run_epoch, train_steps, finish_epoch, evaluate)
+    functions = (init, agent_step, run_epoch, train_steps, finish_epoch, evaluate)
+    return Program(config, env, nets, *(at_matmul_precision(config.matmul_precision, f) for f in functions))
+
+
+def at_matmul_precision(precision: str, function: Callable) -> Callable:
+    """`function`, its float32 matmuls at `precision` (--matmul-precision) wherever it is traced:
+    jax reads the setting while tracing, so every program built from it keeps it."""
+
+    @functools.wraps(function)
+    def traced_at_precision(*args, **kwargs):
+        with jax.default_matmul_precision(precision):
+            return function(*args, **kwargs)
+
+    return traced_at_precision
 
 
 # finish_epoch's per-agent flag that the state a checkpoint would save is finite; not a metric.

@@ -453,10 +453,11 @@ def check_resumable(run_dir: str, config: Config, agents):
     from jtroac.sweep import GRID, IGNORED
 
     saved = read_config(run_dir)
+    # as a Config: a field newer than the run takes its default, which is what the run did
+    old_config = dataclasses.asdict(config_of(saved)[0])
     differences = []
     for key, value in dataclasses.asdict(config).items():
-        old = saved["config"].get(key)
-        old = tuple(old) if isinstance(old, list) else old
+        old = old_config[key]
         if key not in RESUMABLE_CHANGES and old != value:
             differences.append(f"{config_option(key)} {old} -> {value}")
     old_steps = saved["config"]["total_steps"]

@@ -22,7 +22,8 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
     # read only when the backend starts (already, here): the manifest must record it all the same
     monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_deterministic_ops=true")
-    assert main(["--algo", "sac", "troac", "--seeds", "2", "--K", "3", "--out", str(out), *TINY]) == 0
+    assert main(["--algo", "sac", "troac", "--seeds", "2", "--K", "3", "--matmul-precision", "highest",
+                 "--out", str(out), *TINY]) == 0
     progress = capsys.readouterr().out
     assert "epoch 2/2" in progress and "env steps/s" in progress
     # it ends saying where it wrote, and how to evaluate, plot and continue the run
@@ -32,6 +33,7 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
 
     manifest = json.loads((out / "config.json").read_text())
     assert manifest["config"]["env"] == "pendulum"
+    assert manifest["config"]["matmul_precision"] == "highest"
     assert [a["name"] for a in manifest["agents"]] == ["sac-seed0", "sac-seed1", "troac-seed0", "troac-seed1"]
     assert manifest["agents"][0]["hparams"]["delta"] == 0.0
     assert manifest["agents"][2]["hparams"]["max_backtracks"] == 3

@@ -58,6 +58,7 @@ def test_an_unknown_algorithm_is_named():
     ({"hidden": (64, 0)}, "--hidden must be positive widths, got (64, 0)"),
     ({"total_steps": 500}, "--steps must be at least --warmup (10000), got 500"),
     ({"batch_size": 2**31}, "--batch-size must be below 2**31 (the trainer counts in int32)"),
+    ({"matmul_precision": "tf32"}, "--matmul-precision must be one of default, high, highest, got 'tf32'"),
 ])
 def test_a_config_that_cannot_run_is_refused_where_it_is_built(fields, message):
     with pytest.raises(ConfigError) as error:

@@ -41,7 +41,7 @@ def test_action_density_integrates_to_one_per_dimension(run_dir):
 def test_plot_writes_every_figure(run_dir, tmp_path, capsys):
     out = tmp_path / "figs"
     assert plot_main([str(run_dir), "--out", str(out)]) == 0
-    names = {"returns.png", "actions-pendulum.png", "discontinuity-pendulum.png", "line-search-pendulum.png"}
+    names = {"returns.png", "intervals.png", "actions-pendulum.png", "discontinuity-pendulum.png", "line-search-pendulum.png"}
     assert set(os.listdir(out)) == names
     for name in names:
         with open(out / name, "rb") as f:

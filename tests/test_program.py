@@ -303,3 +303,17 @@ def test_finished_episodes_are_reset_only_on_steps_where_one_ended():
     jax.tree_util.tree_map(np.testing.assert_array_equal, after, expected)
     np.testing.assert_array_equal(after.steps, np.where(done, 0, 1))
     assert not np.array_equal(after.key[1, 2], stepped.key[1, 2]) and np.array_equal(after.key[0], stepped.key[0])
+
+
+@pytest.mark.parametrize("precision", ["default", "highest"])
+def test_the_matmul_precision_reaches_every_program_built_from_the_run(precision):
+    program = make_train(dataclasses.replace(TINY, matmul_precision=precision))
+    keys, hparams = stack_agents(agents_of(("troac", 0)))
+    states = jax.eval_shape(jax.vmap(program.init), keys, hparams)
+    steps = jax.jit(program.train_steps).lower(states, hparams, jnp.int32(0)).as_text()
+    first = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), states)
+    evaluation = jax.jit(program.evaluate).lower(first.learner.actor_params, first.obs_stats,
+                                                 jax.random.PRNGKey(0)).as_text()
+    for text in (steps, evaluation):
+        assert "dot_general" in text
+        assert ("HIGHEST" in text) == (precision == "highest")  # the default leaves matmuls to the device

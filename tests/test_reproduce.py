@@ -66,18 +66,18 @@ def test_paper_length_extrapolates_the_steady_epochs_and_adds_one_compile():
     assert reproduce.paper_length_minutes(metrics[metrics["epoch"] == 0]) is None
 
 
-# The tables of the committed records, row by row (the final returns over 5 seeds, then the
-# boundary fraction, discontinuity cost and fallback rate over the whole of training).
+# The tables of the committed records, row by row: IQM over 5 seeds [95 % bootstrap interval]
+# of the final return, the area under the curve, and over training the boundary fraction and the
+# discontinuity cost; TROAC's fallback rate; then claims with their probability of improvement.
 RECORDED_TABLES = {
-    "hopper": ["| sac | 2568.6 +- 1082.5 | 0.118 | 1.048 | - |",
-               "| oac | 3335.1 +- 90.7 | 0.488 | 1.859 | - |",
-               "| troac | 2876.2 +- 788.0 | 0.382 | 1.682 | 0.0021 |"],
-    "halfcheetah": ["| sac | 6221.9 +- 863.0 | 0.354 | 2.426 | - |",
-                    "| oac | 4835.8 +- 2387.4 | 0.555 | 2.753 | - |",
-                    "| troac | 6323.6 +- 2429.7 | 0.524 | 2.656 | 0.0008 |"],
-    "ant": ["| sac | 742.3 +- 128.0 | 0.004 | 0.741 | - |",
-            "| oac | 722.5 +- 121.6 | 0.081 | 1.881 | - |",
-            "| troac | 690.2 +- 141.3 | 0.082 | 1.841 | 0.0000 |"],
+    "hopper": ["| sac | 2953.5 [1305.4, 3245.9] | 1368.5 [978.1, 1641.5] | 0.117 [0.111, 0.130] | 1.045 [1.002, 1.102] | - |",
+               "| troac | 3165.7 [2004.3, 3377.3] | 1664.8 [1253.2, 1967.0] | 0.386 [0.359, 0.400] | 1.696 [1.641, 1.703] "
+               "| 0.0021 |",
+               "| troac > oac | area under the curve | 0.04 [0.00, 0.24] | refuted |",
+               "| troac > sac | final return | 0.60 [0.20, 0.92] | undecided |"],
+    "halfcheetah": ["| oac | 4770.5 [2286.7, 7117.3] | 3048.1 [1616.0, 4658.4] | 0.556 [0.524, 0.578] "
+                    "| 2.768 [2.665, 2.811] | - |"],
+    "ant": ["| sac | 786.3 [594.2, 825.2] | 645.3 [568.7, 706.0] | 0.004 [0.004, 0.005] | 0.729 [0.719, 0.780] | - |"],
 }
 
 
@@ -127,7 +127,7 @@ def test_reproduce_writes_its_results_beside_its_runs(tmp_path, monkeypatch):
     no_training(monkeypatch)
     assert reproduce.main(["--envs", "hopper", *RECORDED, "--out", str(tmp_path / "runs"),
                            "--results", str(tmp_path / "runs" / "results.md"), "--no-checkpoint-buffer"]) == 0
-    assert "| troac | 2876.2 +- 788.0 |" in (tmp_path / "runs" / "results.md").read_text()
+    assert "| troac | 3165.7 [2004.3, 3377.3] |" in (tmp_path / "runs" / "results.md").read_text()
     assert (tmp_path / "runs" / "figures" / "actions-hopper.png").exists()
 
 
