@@ -5,6 +5,9 @@
 - intervals.png: per environment and algorithm, the interquartile mean over seeds with its 95 %
   bootstrap interval of the final return, the area under the return curve, the boundary
   fraction and the discontinuity cost (jtroac.statistics; one seed: the point alone);
+- sweep-ENV.png: where the run is a sweep of one grid option (the KL bound's, say: --delta 5
+  23.53 50), the final return, boundary fraction and discontinuity cost against its value, an
+  IQM with its interval per algorithm and value;
 - actions-ENV.png: density of the exploration actions, one panel per action dimension,
   algorithms overlaid, pooled over seeds and training (Figures 1, 4, 6, 7);
 - discontinuity-ENV.png: mean discontinuity cost per epoch (Figure 5);
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import sys
 from collections import defaultdict
 from typing import Optional
@@ -128,6 +132,52 @@ def plot_intervals(envs: dict[str, list[Run]], out: str) -> str:
     return save(fig, out, "intervals.png")
 
 
+GRID_POINT = re.compile(r"-([A-Za-z_]+?)(-?\d[\d.]*(?:e[-+]?\d+)?)(?=-|$)")
+
+
+def swept_option(groups) -> tuple[str, dict] | None:
+    """(option, {group: (algorithm, value)}) where every group but SAC's names one point of the
+    same grid option and the values differ; None otherwise."""
+    points, names = {}, set()
+    for group in groups:
+        algo, _, label = group.partition("-")
+        found = GRID_POINT.findall("-" + label) if label else []
+        if algo == "sac" and not found:
+            continue
+        if len(found) != 1:
+            return None
+        names.add(found[0][0])
+        points[group] = (algo, float(found[0][1]))
+    if len(names) != 1 or len({v for _, v in points.values()}) < 2:
+        return None
+    return names.pop(), points
+
+
+def plot_sweep(env: str, runs: list[Run], out: str) -> str | None:
+    metrics = pooled_metrics(runs)
+    swept = swept_option(metrics["group"].unique())
+    if swept is None:
+        return None
+    option, points = swept
+    measures = [INTERVAL_MEASURES[0], INTERVAL_MEASURES[2], INTERVAL_MEASURES[3]]
+    fig, axes = plt.subplots(1, len(measures), figsize=(4.5 * len(measures), 3.6), squeeze=False)
+    for ax, (measure, scores_of) in zip(axes[0], measures):
+        scores = scores_of(metrics)
+        for algo in dict.fromkeys(a for a, _ in points.values()):
+            groups = sorted((v, g) for g, (a, v) in points.items() if a == algo)
+            estimates = [statistics.iqm_interval(scores[g]) if len(scores[g]) > 1 else
+                         statistics.Estimate(*[scores[g][0]] * 3) for _, g in groups]
+            values = [v for v, _ in groups]
+            mid = np.array([e.point for e in estimates])
+            err = [mid - [e.low for e in estimates], [e.high for e in estimates] - mid]
+            ax.errorbar(values, mid, yerr=err, marker="o", capsize=4, label=algo, color=COLOURS.get(algo))
+        ax.set_xlabel(option)
+        ax.set_title(f"{env}: {measure}", fontsize=10)
+        ax.legend()
+    axes[0][0].set_ylabel("IQM [95 % CI]")
+    return save(fig, out, f"sweep-{env}.png")
+
+
 def action_density(runs: list[Run]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Bin edges and {group: density [dims, 41]} of exploration actions pooled over seeds and epochs."""
     counts = defaultdict(lambda: 0)
@@ -219,7 +269,7 @@ def plot_runs(runs: list[Run], out: str) -> list[str]:
     paths = [plot_returns(envs, out), plot_intervals(envs, out)]
     for env, runs in envs.items():
         paths += [plot_actions(env, runs, out), plot_discontinuity(env, runs, out)]
-        paths.append(plot_line_search(env, runs, out))
+        paths += [plot_line_search(env, runs, out), plot_sweep(env, runs, out)]
     return [p for p in paths if p]
 
 

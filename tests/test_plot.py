@@ -139,3 +139,24 @@ def test_grid_points_of_one_algorithm_are_told_apart_in_the_figures():
     oac = [style[g] for g in ("oac", "oac-delta5", "oac-delta23.53")]
     assert len({s["linestyle"] for s in oac}) == 3 and len({tuple(s["color"]) for s in oac}) == 3
     assert all(s["color"][0] > s["color"][2] for s in oac)  # shades of orange: more red than blue
+
+
+def test_a_sweep_of_one_option_is_recognised_with_its_values():
+    from jtroac.plot import swept_option
+
+    groups = ["sac", "oac-delta5", "oac-delta23.53", "troac-delta5", "troac-delta23.53"]
+    option, points = swept_option(groups)
+    assert option == "delta" and points["troac-delta23.53"] == ("troac", 23.53)
+    assert swept_option(["sac", "oac", "troac"]) is None  # no grid
+    assert swept_option(["oac-delta5-alpha0.3", "oac-delta6-alpha0.5"]) is None  # two options at once
+    assert swept_option(["oac-beta_ub4.66", "oac-beta_ub1e-05"])[1]["oac-beta_ub1e-05"] == ("oac", 1e-05)
+
+
+def test_plot_draws_a_sweep_against_its_option(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    args = ["--algo", "oac", "troac", "--seeds", "2", "--delta", "5", "50", "--env", "pendulum", "--steps", "400",
+            "--epoch-steps", "200", "--checkpoint-every", "0", "--out", str(out), *TINY]
+    assert train_main(args) == 0
+    capsys.readouterr()
+    assert plot_main([str(out)]) == 0
+    assert "sweep-pendulum.png" in os.listdir(out / "figures")

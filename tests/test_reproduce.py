@@ -14,7 +14,7 @@ DOCS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 # The committed records of the reproduction (run directories without their checkpoints).
 RECORDS = os.path.join(DOCS, "runs", "2026-12-15-h100-h200-reproduce")
 # Their options: reproduce.py counts the records as finished with these, and trains nothing.
-RECORDED = ["--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128"]
+RECORDED = ["--steps", "320000", "--epoch-steps", "64000", "--num-envs", "128", "--seeds", "5"]
 TINY = ["--warmup", "100", "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2"]
 
 
@@ -152,10 +152,12 @@ def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, cap
      (["--time-limit", "nan"], "--time-limit must be > 0 seconds, got nan"),
      (["--time-limit", "0"], "--time-limit must be > 0 seconds, got 0.0"),
      (["--env", "pendulum"], "--env is this script's to set for each environment's run (--algo, --env, --out, "
-                             "--resume); use --envs and --out"),
+                             "--resume); use --algos, --envs and --out"),
      (["--algo=sac"], "--algo is this script's to set"),
      (["--algo", "sac", "oac"], "--algo is this script's to set"),
-     (["--resume", "x"], "--resume is this script's to set")],
+     (["--resume", "x"], "--resume is this script's to set"),
+     (["--algos", "sac,ppo"], "--algos must list each of sac, oac, troac at most once, comma-separated, got 'sac,ppo'"),
+     (["--algos", "oac,oac"], "--algos must list each of sac, oac, troac at most once")],
 )
 def test_reproduce_refuses_its_bad_options_in_one_line_before_any_run(tmp_path, capsys, options, message):
     argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path / "runs"), *options]
@@ -180,7 +182,7 @@ def test_reproduce_passes_seed_and_grids_to_the_trainer_and_refuses_a_results_di
             "--out", str(tmp_path)]
     assert reproduce.main(argv + ["--seed", "3", "--check"]) == 0  # not --seeds 3: the trainer's first seed
     _, parsed, _, agents = reproduce.parse_env("pendulum", reproduce.parse_args(argv + ["--seed", "3"]))
-    assert parsed.seed == 3 and parsed.seeds == 5 and agents[0].name == "sac-seed3"
+    assert parsed.seed == 3 and parsed.seeds == 10 and agents[0].name == "sac-seed3"
     # a grid option takes its values space-separated, as the trainer does
     _, parsed, config, agents = reproduce.parse_env("pendulum", reproduce.parse_args(
         argv + ["--seeds", "1", "--delta", "5", "23.53", "--K", "3"]))
@@ -188,6 +190,11 @@ def test_reproduce_passes_seed_and_grids_to_the_trainer_and_refuses_a_results_di
     assert [a.name for a in agents] == ["sac-seed0", "oac-delta5-seed0", "oac-delta23.53-seed0",
                                         "troac-delta5-seed0", "troac-delta23.53-seed0"]
     assert config.k_max == 3
+    # the KL bound's sweep: OAC and TROAC only
+    _, parsed, _, agents = reproduce.parse_env("pendulum", reproduce.parse_args(
+        argv + ["--algos", "oac,troac", "--seeds", "1", "--delta", "5", "50"]))
+    assert [a.name for a in agents] == ["oac-delta5-seed0", "oac-delta50-seed0", "troac-delta5-seed0",
+                                        "troac-delta50-seed0"]
     assert reproduce.main(argv + ["--results", str(tmp_path), "--check"]) == 2
     assert capsys.readouterr().err.strip().endswith(f"--results {tmp_path} is a directory: give the markdown file "
                                                     "to write")
