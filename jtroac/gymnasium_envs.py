@@ -68,7 +68,7 @@ def model_path(name: str) -> str:
 
 def contact_forces(data) -> jax.Array:
     """Gymnasium's Ant contact_forces: cfrc_ext clipped to its contact_force_range (-1, 1)."""
-    return jnp.clip(data.cfrc_ext, -1.0, 1.0)
+    return jnp.clip(data._impl.cfrc_ext, -1.0, 1.0)  # MJX keeps it with its implementation's fields
 
 
 class GymnasiumTask(Env):

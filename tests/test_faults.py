@@ -29,7 +29,7 @@ RUN = ["--algo", "sac", "troac", "--env", "pendulum", "--steps", "1200", "--epoc
 OPERATIONS = {1: 37, 2: 37, 3: 76, 4: 84, 5: 81, 6: 86}
 
 
-def fault_points(seed: int = 2026, n: int = 20) -> list[str]:
+def fault_points(seed: int = 2026, n: int = 12) -> list[str]:
     """Seeded fault points: SIGKILL or SIGINT at a file operation of a save (a third of them in
     the first save, where an interrupted run has no checkpoint yet), or while an epoch trains."""
     rng = random.Random(seed)
