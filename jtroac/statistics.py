@@ -119,13 +119,15 @@ def final_returns(metrics) -> dict:
 def areas_under_curve(metrics) -> dict:
     """{group: each seed's area under its evaluation-return curve over env steps, divided by the
     steps it spans}: the mean return over training, which rewards learning early as well as well."""
+    from scipy.integrate import trapezoid  # numpy's own needs numpy 2
+
     out = {}
     for group, rows in metrics.groupby("group", sort=False):
         per_seed = []
         for _, seed_rows in rows.sort_values(["seed", "env_steps"]).groupby("seed"):
             steps, returns = seed_rows["env_steps"].to_numpy(float), seed_rows["eval_return"].to_numpy(float)
             span = steps[-1] - steps[0]
-            per_seed.append(np.trapezoid(returns, steps) / span if span > 0 else returns[-1])
+            per_seed.append(trapezoid(returns, steps) / span if span > 0 else returns[-1])
         out[group] = np.asarray(per_seed)
     return out
 
