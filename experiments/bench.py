@@ -183,12 +183,11 @@ def twins(task: str, batches, physics=("brax", "fast"), steps: int = 50, big_bat
             rows.append(dict(row, env=env_name, twin=TWINS[task], part=f"{env_name} {row['part']}"))
     began = time.perf_counter()
     with concurrent.futures.ThreadPoolExecutor(max(1, (os.cpu_count() or 2) - 1)) as pool:
-        compiled = list(pool.map(lambda lowering: lowering.compile(), [x for s, r, _ in lowered for x in (s, r)]))
+        compiled = list(pool.map(lambda lowerings: (lowerings[0].compile(), lowerings[1].compile()), lowered))
     compile_all_s = time.perf_counter() - began
     results = []
-    for i, ((_, _, keys), row) in enumerate(zip(lowered, rows)):
-        start, rollout = compiled[2 * i], compiled[2 * i + 1]
-        result = time_ceiling(lambda s, k, e=rollout: e(s, k), start(keys), row)
+    for (start, rollout), (_, _, keys), row in zip(compiled, lowered, rows):
+        result = time_ceiling(rollout, start(keys), row)
         results.append(dict(result, env=row["env"], twin=row["twin"], batch=row["batch"], compile_all_s=compile_all_s))
     return results
 
