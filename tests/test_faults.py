@@ -92,7 +92,7 @@ def test_an_interrupted_run_resumes_to_the_run_never_interrupted(fault, referenc
 @pytest.mark.slow
 def test_a_second_run_into_a_live_run_directory_is_refused_naming_the_owner(tmp_path):
     out = tmp_path / "run"
-    longer = [("6000" if arg == "1200" else arg) for arg in RUN]
+    longer = [("120000" if arg == "1200" else arg) for arg in RUN]  # still running when SIGTERM comes
     first = subprocess.Popen([sys.executable, "-m", "jtroac.train", *longer, "--out", str(out)],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
