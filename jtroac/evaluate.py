@@ -42,30 +42,29 @@ class Evaluation(NamedTuple):
     gymnasium: dict | None  # the same in Gymnasium's own environment, where asked for
 
 
-def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None,
-                 gymnasium: bool = False) -> Evaluation:
-    """The deterministic returns of the latest checkpoint's policies; a ConfigError (one line)
-    for an option that does not fit the run or a run that cannot be read. With `gymnasium`, also
-    in Gymnasium's own environment (runs on Hopper-v5, HalfCheetah-v5, Ant-v5 or Walker2d-v5)."""
+class Policies(NamedTuple):
+    """A run's saved actors, ready to roll out: what evaluation, rendering and export share."""
+
+    config: object  # the run's Config, with the caller's changes
+    agents: list  # its Agents, in the checkpoint's order
+    program: object  # jtroac.program.make_train(config): its nets, env and evaluate
+    policy: dict  # {"actor": actor params, "obs_stats": observation statistics}, stacked over agents
+    epochs: int  # of the checkpoint read
+
+
+def load_policies(run_dir: str, **changes) -> Policies:
+    """The actors of a run's latest checkpoint (policy-only checkpoints are enough); `changes`
+    replace fields of the run's Config (eval_episodes, physics). A ConfigError (one line) for a
+    run that cannot be read."""
     import jax
-    import numpy as np
 
     from jtroac import checkpoint
     from jtroac.program import make_train
     from jtroac.rundir import RunDirError, checkpoint_dir, config_of, read_config
     from jtroac.sweep import stack
 
-    saved = read_config(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
-    env = saved["config"]["env"]
-    check(not gymnasium or env in GYMNASIUM_ENVS, f"--gymnasium rolls out in Gymnasium's own environment, which "
-          f"jtroac offers for {', '.join(GYMNASIUM_ENVS)}; {run_dir} trained on {env}")
-    check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
-    config, agents = config_of(saved)
-    if episodes is not None:
-        check(1 <= episodes < INT32_LIMIT, f"--episodes must be >= 1 and below 2**31 (counted in int32), got {episodes}")
-        config = dataclasses.replace(config, eval_episodes=episodes)
-    if physics is not None:
-        config = dataclasses.replace(config, physics=physics)
+    config, agents = config_of(read_config(run_dir, option="RUN_DIR"))
+    config = dataclasses.replace(config, **changes)
     program = make_train(config)
     _, hparams = stack(agents)
     states = jax.eval_shape(jax.vmap(program.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
@@ -77,7 +76,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
                               "it was trained with --checkpoint-every 0, or stopped before its first)")
         try:
             policy = checkpoint.restore_policy(mngr, step, checkpoint.policy_of(states))
-            break
+            return Policies(config, agents, program, policy, step)
         except checkpoint.Unreadable as error:
             # A run still training keeps its latest two checkpoints: one read while the run
             # saved two more is gone, and the newest is read instead, once.
@@ -85,10 +84,50 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
                 continue
             raise RunDirError(f"RUN_DIR {run_dir}: {error}; if it is damaged, delete it to evaluate the one before "
                               "it") from None
+
+
+def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None,
+                 gymnasium: bool = False) -> Evaluation:
+    """The deterministic returns of the latest checkpoint's policies; a ConfigError (one line)
+    for an option that does not fit the run or a run that cannot be read. With `gymnasium`, also
+    in Gymnasium's own environment (runs on Hopper-v5, HalfCheetah-v5, Ant-v5 or Walker2d-v5)."""
+    import jax
+    import numpy as np
+
+    from jtroac.rundir import read_config
+
+    env = read_config(run_dir, option="RUN_DIR")["config"]["env"]  # readable, and written by the trainer
+    check(not gymnasium or env in GYMNASIUM_ENVS, f"--gymnasium rolls out in Gymnasium's own environment, which "
+          f"jtroac offers for {', '.join(GYMNASIUM_ENVS)}; {run_dir} trained on {env}")
+    check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
+    changes = {}
+    if episodes is not None:
+        check(1 <= episodes < INT32_LIMIT, f"--episodes must be >= 1 and below 2**31 (counted in int32), got {episodes}")
+        changes["eval_episodes"] = episodes
+    if physics is not None:
+        changes["physics"] = physics
+    config, agents, program, policy, step = load_policies(run_dir, **changes)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
     returns = np.asarray(jax.jit(jax.vmap(program.evaluate))(policy["actor"], policy["obs_stats"], keys))
     theirs = in_gymnasium(program, policy, config, [a.name for a in agents], seed) if gymnasium else None
     return Evaluation({a.name: returns[i] for i, a in enumerate(agents)}, step, theirs)
+
+
+def deterministic_actor(program, config):
+    """act(actor_params, obs_stats, obs) -> tanh(mu): one agent's deterministic policy, the
+    observation normalisation of the run folded in, at its matmul precision."""
+    import jax.numpy as jnp
+
+    from jtroac import normalizer
+    from jtroac.program import at_matmul_precision
+
+    @functools.partial(at_matmul_precision, config.matmul_precision)
+    def act(actor_params, obs_stats, obs):
+        if config.normalize_observations:
+            obs = normalizer.normalize(obs_stats, obs)
+        return jnp.tanh(program.nets.actor.apply(actor_params, obs)[0])
+
+    return act
 
 
 def in_gymnasium(program, policy, config, names: list[str], seed: int = 12345) -> dict:
@@ -100,18 +139,8 @@ def in_gymnasium(program, policy, config, names: list[str], seed: int = 12345) -
     import jax.numpy as jnp
     import numpy as np
 
-    from jtroac import normalizer
-    from jtroac.program import at_matmul_precision
-
     env = gymnasium.make(config.env, max_episode_steps=config.episode_length)
-
-    @jax.jit
-    @functools.partial(at_matmul_precision, config.matmul_precision)
-    def act(actor_params, obs_stats, obs):
-        if config.normalize_observations:
-            obs = normalizer.normalize(obs_stats, obs)
-        return jnp.tanh(program.nets.actor.apply(actor_params, obs)[0])
-
+    act = jax.jit(deterministic_actor(program, config))
     returns = {}
     for i, name in enumerate(names):
         params, stats = jax.tree_util.tree_map(lambda x: x[i], (policy["actor"], policy["obs_stats"]))
