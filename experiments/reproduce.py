@@ -93,9 +93,12 @@ def run_env(env: str, args, deadline: float | None) -> bool:
             f"{run_dir} stopped after epoch {done} of {config.num_epochs}, and its checkpoints were saved with "
             "--no-checkpoint-buffer, so it cannot continue exactly: remove it to train it again")
     print(f"{env}: {'resuming after epoch ' + str(done) if done else 'starting'}", flush=True)
+    def log(line):
+        print(f"  {env}: {line}", flush=True)
+
     jtroac.train_agents(config, agents, run_dir=run_dir, checkpoint_every=parsed.checkpoint_every,
                         checkpoint_buffer=parsed.checkpoint_buffer, resume=bool(done), time_limit_s=deadline,
-                        log=lambda line: print(f"  {env}: {line}", flush=True),
+                        callbacks=jtroac.cli.callbacks(parsed, run_dir, log, config.total_steps), log=log,
                         extra={"args": dataclasses.asdict(parsed)})
     return epochs_done(run_dir) >= config.num_epochs
 

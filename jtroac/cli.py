@@ -29,7 +29,9 @@ class Args:
     """sac, oac or troac; several train each (e.g. --algo sac oac troac)."""
     env: str = "hopper"
     """Gymnasium's Hopper-v5, HalfCheetah-v5, Ant-v5, Walker2d-v5 (on MJX, to compare with the paper);
-    Brax's hopper, halfcheetah, ant, walker2d, humanoid (MJX); or pendulum (pure JAX, for CPUs)."""
+    Brax's hopper, halfcheetah, ant, walker2d, humanoid (MJX); dmc:TASK, a DeepMind Control Suite task of
+    MuJoCo Playground on MJX (e.g. dmc:CheetahRun, dmc:WalkerWalk, dmc:HopperHop; pip install "jtroac[dmc]");
+    or pendulum (pure JAX, for CPUs)."""
     preset: str = "paper"
     """paper: Appendix B, 1 env per agent, one gradient step per env step; brax-hopper: Brax's published
     hopper settings (128 envs, --utd 0.5, batch 512, warm-up 8192, gamma 0.997, lr 6e-4, reward scale 30,
@@ -92,6 +94,9 @@ class Args:
     or the run is resumed (then where the limit stops it, and at the end)."""
     checkpoint_buffer: bool = True
     """Keep the replay buffers in checkpoints; without them checkpoints are small but cannot be resumed."""
+    tensorboard: bool = False
+    """Also log every epoch's metrics and action histograms as TensorBoard events, one TensorBoard run
+    per agent under RUN_DIR/tensorboard/ (tensorboard --logdir RUN_DIR/tensorboard)."""
     time_limit: Optional[float] = None
     """Stop after the first epoch that ends past this many seconds, with a checkpoint (continue with --resume);
     inf: no limit."""
@@ -199,3 +204,11 @@ def out_dir(args: Args) -> str:
     check(args.out is None or args.out.strip() != "", f"--out must name a directory, got {args.out!r}")
     return args.out or os.path.join("runs", f"{args.env}-{'+'.join(args.algo)}-{time.strftime('%Y%m%d-%H%M%S')}")
 
+
+def callbacks(args: Args, run_dir: str, log, total_steps: int) -> list:
+    """The host loop's callbacks the options ask for: the console's progress (a live display on a
+    terminal, else lines through `log`), and with --tensorboard the TensorBoard log of run_dir."""
+    from jtroac.progress import for_output
+    from jtroac.tensorboard import TensorBoardLog
+
+    return [for_output(total_steps, log)] + ([TensorBoardLog(run_dir)] if args.tensorboard else [])

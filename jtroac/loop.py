@@ -198,7 +198,8 @@ def train_agents(
     from its latest checkpoint. With `time_limit_s`, stops after the first epoch that ends past
     it, with a checkpoint. A time-limited or resumed run checkpoints its end even with
     `checkpoint_every` 0. `callbacks` receive each epoch's EpochRecord after the run
-    directory's files are written; None prints the progress line through `log`. Ctrl-C and
+    directory's files are written; None prints the progress line through `log`; those with a
+    `close` method are closed when the run ends, however it ends. Ctrl-C and
     SIGTERM stop it after the epoch in progress, with a checkpoint (StopRequests), raising
     Interrupted. `compiler_options`: see program.compile_epoch.
     """
@@ -212,6 +213,9 @@ def train_agents(
         stop = scope.enter_context(StopRequests())
         started = time.perf_counter()
         callbacks = [ProgressLine(log)] if callbacks is None else list(callbacks)
+        for callback in callbacks:  # one that holds files or a display lets go of them however the run ends
+            if hasattr(callback, "close"):
+                scope.callback(callback.close)
         keeps_checkpoints = run_dir is not None and bool(checkpoint_every or resume or time_limit_s)
         mngr = checkpoint.manager(checkpoint_dir(run_dir)) if keeps_checkpoints else None
         start_epoch = checkpoint.latest(mngr) if resume else None

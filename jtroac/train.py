@@ -51,12 +51,17 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
+    def log(line):
+        print(line, flush=True)
+
+    callbacks = cli.callbacks(args, out, log, config.total_steps)
     try:
         rows = loop.train_agents(
             config,
             agents,
             run_dir=out,
-            log=lambda line: print(line, flush=True),
+            callbacks=callbacks,
+            log=log,
             checkpoint_every=args.checkpoint_every,
             checkpoint_buffer=args.checkpoint_buffer,
             resume=bool(args.resume),
@@ -76,6 +81,10 @@ def main(argv=None) -> int:
     except (loop.Diverged, loop.WriteFailed) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    finally:  # the loop closes them too; here also where it stopped before taking them
+        for callback in callbacks:
+            if hasattr(callback, "close"):
+                callback.close()
     finished = not rows or rows[-1]["epoch"] + 1 == config.num_epochs
     import jax
 
