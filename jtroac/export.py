@@ -98,7 +98,10 @@ def agent_index(names: list[str], agent: str | None, run_dir: str) -> int:
 
 
 def to_onnx_bytes(act, observation_size: int) -> bytes:
-    from jax2onnx import to_onnx
+    try:
+        from jax2onnx import to_onnx
+    except ImportError:  # an optional extra: it pins orbax-checkpoint below what jtroac needs otherwise
+        raise ConfigError('--format onnx needs jax2onnx: pip install "jtroac[export]"') from None
 
     # A string dimension is symbolic in jax2onnx: the model takes any batch size.
     model = to_onnx(act, [(BATCH, observation_size)], model_name="jtroac_policy",

@@ -162,8 +162,17 @@ def test_bad_input_is_one_line_and_exit_code_2(single_run, normalized_pair, tmp_
     assert errors_of([single_run, "--out", str(blocker / "p.onnx")], capsys) == (
         f"error: --out {blocker / 'p.onnx'}: {blocker} is a file, not a directory\n")
     assert not os.path.exists(out)  # nothing written by any of them
+
     with pytest.raises(ConfigError, match="^--agent is needed"):
         export_policy(normalized_pair, out)
+
+
+def test_onnx_without_its_extra_says_how_to_install_it(single_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "jax2onnx", None)  # as if not installed: importing it fails
+    out = str(tmp_path / "p.onnx")
+    assert errors_of([single_run, "--out", out], capsys) == (
+        'error: --format onnx needs jax2onnx: pip install "jtroac[export]"\n')
+    assert not os.path.exists(out)
 
 
 def test_the_command_line_reports_errors_without_a_traceback(tmp_path):
