@@ -162,7 +162,6 @@ def test_bad_input_is_one_line_and_exit_code_2(single_run, normalized_pair, tmp_
     assert errors_of([single_run, "--out", str(blocker / "p.onnx")], capsys) == (
         f"error: --out {blocker / 'p.onnx'}: {blocker} is a file, not a directory\n")
     assert not os.path.exists(out)  # nothing written by any of them
-
     with pytest.raises(ConfigError, match="^--agent is needed"):
         export_policy(normalized_pair, out)
 
