@@ -28,12 +28,12 @@ _EXPORTS = {
     "RunDirError": "rundir", "RunWriter": "rundir", "read_run": "rundir", "read_config": "rundir",
     "config_of": "rundir", "learning_metrics": "rundir", "read_metrics": "rundir",
     "evaluate_run": "evaluate", "load_policies": "evaluate",
-    "export_policy": "export",
+    "export_policy": "export", "render_policy": "render",
     "TensorBoardLog": "tensorboard",
 }
 _MODULES = ("brax_base", "buffer", "checkpoint", "cli", "config", "contact_frames", "envs", "evaluate",
             "exploration", "export", "gymnasium_envs", "hparams", "learner", "loop", "losses", "metrics", "networks",
-            "normalizer", "plot", "program", "progress", "rundir", "sharding", "statistics", "sweep", "tensorboard")
+            "normalizer", "plot", "program", "progress", "render", "rundir", "sharding", "statistics", "sweep", "tensorboard")
 
 __all__ = sorted(_EXPORTS)
 
