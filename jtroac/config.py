@@ -8,6 +8,7 @@ are the paper's Appendix B; `PRESETS` names other published settings as data.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import re
 
@@ -24,8 +25,31 @@ MATMUL_PRECISIONS = ("default", "high", "highest")
 NOT_ON_MJX = {
     "Humanoid-v5": ": Humanoid-v5's model asks for MuJoCo's PGS solver, which MJX lacks",
 }
+# MuJoCo Playground's DeepMind Control Suite tasks, as --env dmc:NAME (jtroac.dmc_envs), on MJX's JAX
+# implementation. Named here, not read from Playground's registry, so that a command line is checked
+# without importing it (tests/test_dmc_envs.py checks the names against the registry).
+DMC_PREFIX = "dmc:"
+DMC_TASKS = (
+    "AcrobotSwingup", "AcrobotSwingupSparse", "BallInCup", "CartpoleBalance", "CartpoleBalanceSparse",
+    "CartpoleSwingup", "CartpoleSwingupSparse", "CheetahRun", "FingerSpin", "FingerTurnEasy", "FingerTurnHard",
+    "FishSwim", "HopperHop", "HopperStand", "HumanoidStand", "HumanoidWalk", "HumanoidRun", "PendulumSwingup",
+    "PointMass", "SwimmerSwimmer6", "WalkerRun", "WalkerStand", "WalkerWalk",
+)
+DMC_ENVS = tuple(DMC_PREFIX + task for task in DMC_TASKS)
+# Playground's DMC tasks that do not run here, and why.
+DMC_NOT_OFFERED = {
+    task: "it fails to load: playground 0.2's reacher compares MuJoCo versions as strings ('3.17.0' < "
+          "'3.3.0'), so it calls MjSpec.find_body, which MuJoCo has replaced by MjSpec.body"
+    for task in ("ReacherEasy", "ReacherHard")
+}
+DMC_EPISODE_LENGTH = 1000  # Playground's episode_length for every DMC task
+DMC_INSTALL = 'pip install "jtroac[dmc]"'
+MIN_CRITICS, MAX_CRITICS = 2, 64  # --critics: the ensemble's size
 INT32_LIMIT = 2**31  # the trainer counts steps, episodes and rows in int32
 HISTOGRAM_BINS = 41  # the action histograms: 41 equal bins on [-1, 1]
+# The histogram of the trust region's ratio rho (jtroac.trust_region): 12 equal bins on [-1, 2],
+# with one below and one above (rho = 1: the UCB's linearisation was exact; rho < 0: the step lowered it).
+RHO_EDGES = tuple(-1.0 + 0.25 * i for i in range(13))
 
 
 class ConfigError(ValueError):
@@ -44,14 +68,38 @@ def group_of(agent: str) -> str:
 
 
 def default_episode_length(env: str) -> int:
-    """Gymnasium's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1."""
-    return 200 if env == "pendulum" else 1000
+    """Gymnasium's time limits: 1000 steps for the locomotion tasks, 200 for Pendulum-v1; a DMC
+    task's own (Playground's episode_length: 1000 for each)."""
+    return 200 if env == "pendulum" else DMC_EPISODE_LENGTH if env.startswith(DMC_PREFIX) else 1000
+
+
+def dmc_install_error(env: str) -> str:
+    return f"--env {env} needs MuJoCo Playground, which is not installed: {DMC_INSTALL}"
+
+
+def env_error(env: str) -> str | None:
+    """Why `env` cannot be trained on (one line naming the choices), or None. A dmc: task is
+    checked against DMC_TASKS, and Playground is looked for without importing it."""
+    if not env.startswith(DMC_PREFIX):
+        if env in ENVS:
+            return None
+        return f"--env must be one of {', '.join(ENVS)}, got {env!r}" + NOT_ON_MJX.get(env, "")
+    task = env[len(DMC_PREFIX):]
+    if task not in DMC_TASKS:
+        reason = f": {DMC_NOT_OFFERED[task]}" if task in DMC_NOT_OFFERED else ""
+        return f"--env must be one of {', '.join(DMC_ENVS)} for a DeepMind Control Suite task, got {env!r}{reason}"
+    if importlib.util.find_spec("mujoco_playground") is None:
+        return dmc_install_error(env)
+    return None
 
 
 def physics_error(env: str, physics: str) -> str | None:
     """Why `physics` cannot be used with `env` (one line naming the choices), or None."""
     if physics not in PHYSICS:
         return f"--physics must be one of {', '.join(PHYSICS)}, got {physics!r}"
+    if physics != "brax" and env.startswith(DMC_PREFIX):
+        return (f"--physics {physics} rewrites the MJX solver options of Brax's and Gymnasium's tasks, and {env} "
+                "keeps its DeepMind Control Suite model's own: only --physics brax applies to it")
     if physics != "brax" and env not in MJX_ENVS:
         return f"--physics {physics} sets MJX's solver, and {env} has none: only --physics brax applies to it"
     return None
@@ -70,13 +118,14 @@ class Config:
     buffer_size: int | None = None  # replay capacity per agent; None: min(1e6 (Appendix B), total_steps)
     warmup: int = 10_000  # Appendix B: warm-up transitions, from the unshifted policy
     hidden: tuple[int, ...] = (256, 256)  # Appendix B: [256, 256] ReLU
-    episode_length: int | None = None  # None: Gym's time limit (1000; pendulum 200)
+    episode_length: int | None = None  # None: Gym's time limit (1000; pendulum 200), a dmc: task's own
     epoch_steps: int = 30_000  # env steps per agent per epoch (50 epochs make 1.5M); capped at total_steps
     eval_episodes: int = 10  # Appendix B: episodes per evaluation, run as one batch
     k_max: int = 10  # largest K of the run: the line-search histogram has k_max + 2 bins
     physics: str = "brax"  # 'brax' as Brax defines the env; 'fast' Brax's MJX ant solver settings
     normalize_observations: bool = False  # running mean/std of observations (Brax's option; not the paper's)
     matmul_precision: str = "default"  # one of MATMUL_PRECISIONS
+    critics: int = 2  # members of the critic ensemble (the paper's twin critics: 2)
 
     def __post_init__(self):
         derived = {
@@ -91,8 +140,8 @@ class Config:
         self._validate()
 
     def _validate(self):
-        check(self.env in ENVS, f"--env must be one of {', '.join(ENVS)}, got {self.env!r}"
-              + NOT_ON_MJX.get(self.env, ""))
+        error = env_error(self.env)
+        check(error is None, error)
         error = physics_error(self.env, self.physics)
         check(error is None, error)
         check(self.matmul_precision in MATMUL_PRECISIONS, f"--matmul-precision must be one of "
@@ -116,6 +165,9 @@ class Config:
               f"--buffer-size must be at least --num-envs ({self.num_envs}), got {self.buffer_size}")
         check(self.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {self.eval_episodes}")
         check(bool(self.hidden) and all(w >= 1 for w in self.hidden), f"--hidden must be positive widths, got {self.hidden}")
+        check(isinstance(self.critics, int) and MIN_CRITICS <= self.critics <= MAX_CRITICS,
+              f"--critics must be an integer in [{MIN_CRITICS}, {MAX_CRITICS}] (an ensemble needs two members to "
+              f"disagree), got {self.critics!r}")
         check(self.episode_length >= 1, f"--episode-length must be >= 1, got {self.episode_length}")
         check(0 <= self.k_max <= MAX_K, f"--K must be at most {MAX_K} (the j histogram keeps K + 2 counts per agent), "
               f"got {self.k_max}")

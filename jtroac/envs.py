@@ -1,4 +1,5 @@
-"""Environments: Brax's MJX locomotion tasks, Gymnasium's on MJX (jtroac.gymnasium_envs), a pure-JAX pendulum, and our own auto-reset.
+"""Environments: Brax's MJX locomotion tasks, Gymnasium's on MJX (jtroac.gymnasium_envs), the DeepMind
+Control Suite's of MuJoCo Playground (jtroac.dmc_envs), a pure-JAX pendulum, and our own auto-reset.
 
 Brax's AutoResetWrapper restores one cached start state (google/brax#167, #275), overwrites
 the final observation with the first one, and sets `done` at a time limit too. Ours draws a
@@ -15,7 +16,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jtroac.brax_base import Env, State
-from jtroac.config import ENVS, GYMNASIUM_ENVS, check, physics_error
+from jtroac.config import DMC_PREFIX, GYMNASIUM_ENVS, check, env_error, physics_error
 
 
 class Pendulum(Env):
@@ -59,11 +60,14 @@ class Pendulum(Env):
 
 def make_env(name: str, physics: str = "brax") -> Env:
     """The raw (unwrapped) environment; MJX envs use backend='mjx'."""
-    check(name in ENVS, f"--env must be one of {', '.join(ENVS)}, got {name!r}")
-    error = physics_error(name, physics)
+    error = env_error(name) or physics_error(name, physics)
     check(error is None, error)
     if name == "pendulum":
         return Pendulum()
+    if name.startswith(DMC_PREFIX):
+        from jtroac.dmc_envs import PlaygroundTask  # deferred: Playground is an optional dependency
+
+        return PlaygroundTask(name)
     if name in GYMNASIUM_ENVS:
         from jtroac.gymnasium_envs import GymnasiumTask
 
