@@ -31,9 +31,10 @@ _EXPORTS = {
     "export_policy": "export", "render_policy": "render",
     "TensorBoardLog": "tensorboard",
 }
-_MODULES = ("brax_base", "buffer", "checkpoint", "cli", "config", "contact_frames", "envs", "evaluate",
+_MODULES = ("brax_base", "buffer", "checkpoint", "cli", "config", "contact_frames", "dmc_envs", "envs", "evaluate",
             "exploration", "export", "gymnasium_envs", "hparams", "learner", "loop", "losses", "metrics", "networks",
-            "normalizer", "plot", "program", "progress", "render", "rundir", "sharding", "statistics", "sweep", "tensorboard")
+            "normalizer", "plot", "program", "progress", "render", "rundir", "sharding", "statistics", "sweep",
+            "tensorboard", "trust_region")
 
 __all__ = sorted(_EXPORTS)
 

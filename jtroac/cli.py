@@ -23,7 +23,8 @@ from jtroac.config import PRESETS, Config, check
 class Args:
     """Train SAC, OAC or TROAC on an MJX locomotion task (or pendulum), many agents in one program.
     The options that take several values (--algo, --delta, --beta-ub, --beta-lb, --alpha, --K,
-    --gamma, --tau, --lr, --reward-scale) make a grid: --delta 5 23.53 trains each value."""
+    --gamma, --tau, --lr, --reward-scale, --targets, --delta-rule and the adaptive delta's) make a
+    grid: --delta 5 23.53 trains each value."""
 
     algo: tuple[str, ...] = ("troac",)
     """sac, oac or troac; several train each (e.g. --algo sac oac troac)."""
@@ -84,6 +85,27 @@ class Args:
     """Learning rate of actor, critics and temperature. A grid."""
     reward_scale: tuple[float, ...] = (1.0,)
     """Multiplies rewards in the critic target (Brax's hopper settings use 30). A grid."""
+    critics: int = 2
+    """Members of the critic ensemble (the paper's twin critics: 2). Q_LB and Q_UB are its mean
+    + beta std; with 2, mean + beta |Q1 - Q2| / 2 as in the paper."""
+    targets: tuple[str, ...] = ("shared",)
+    """shared: every critic bootstraps from the target ensemble's Q_LB (with 2 critics and beta_lb -1,
+    clipped double Q); independent: each from its own target network (MSG). A grid."""
+    delta_rule: tuple[str, ...] = ("fixed",)
+    """fixed: delta as given; adaptive: delta is a trust region's radius, grown or shrunk by the ratio
+    rho of the UCB's actual to predicted improvement (docs/algorithms.md); ignored by sac. A grid."""
+    delta_min: tuple[float, ...] = (0.01,)
+    """The adaptive delta's floor. A grid."""
+    delta_max: tuple[float, ...] = (100.0,)
+    """The adaptive delta's cap. A grid."""
+    rho_low: tuple[float, ...] = (0.25,)
+    """The adaptive delta shrinks when rho is below this, or the search fell back. A grid."""
+    rho_high: tuple[float, ...] = (0.75,)
+    """The adaptive delta grows when rho is above this and the first candidate was accepted. A grid."""
+    delta_grow: tuple[float, ...] = (2.0,)
+    """The adaptive delta's factor when it grows, > 1. A grid."""
+    delta_shrink: tuple[float, ...] = (0.25,)
+    """The adaptive delta's factor when it shrinks, in (0, 1). A grid."""
     normalize_observations: bool = False
     """Feed actor and critics observations normalised by running statistics (Brax's option)."""
     resume: Optional[str] = None
@@ -102,7 +124,8 @@ class Args:
     inf: no limit."""
 
 
-GRID_OPTIONS = ("delta", "beta_ub", "beta_lb", "alpha", "K", "gamma", "tau", "lr", "reward_scale")
+GRID_OPTIONS = ("delta", "beta_ub", "beta_lb", "alpha", "K", "gamma", "tau", "lr", "reward_scale", "targets",
+                "delta_rule", "delta_min", "delta_max", "rho_low", "rho_high", "delta_grow", "delta_shrink")
 PROG = "python -m jtroac.train"
 
 
@@ -194,6 +217,7 @@ def config(args: Args, agents_=None) -> Config:
         physics=args.physics,
         normalize_observations=args.normalize_observations,
         matmul_precision=args.matmul_precision,
+        critics=args.critics,
     )
 
 
@@ -202,7 +226,8 @@ def out_dir(args: Args) -> str:
     if args.resume is not None:
         return args.resume
     check(args.out is None or args.out.strip() != "", f"--out must name a directory, got {args.out!r}")
-    return args.out or os.path.join("runs", f"{args.env}-{'+'.join(args.algo)}-{time.strftime('%Y%m%d-%H%M%S')}")
+    env = args.env.replace(":", "-")  # dmc:CheetahRun: a name every file system takes
+    return args.out or os.path.join("runs", f"{env}-{'+'.join(args.algo)}-{time.strftime('%Y%m%d-%H%M%S')}")
 
 
 def callbacks(args: Args, run_dir: str, log, total_steps: int) -> list:

@@ -83,7 +83,8 @@ def env_error(env: str) -> str | None:
     if not env.startswith(DMC_PREFIX):
         if env in ENVS:
             return None
-        return f"--env must be one of {', '.join(ENVS)}, got {env!r}" + NOT_ON_MJX.get(env, "")
+        return (f"--env must be one of {', '.join(ENVS)}, or {DMC_PREFIX}TASK for a DeepMind Control Suite task "
+                f"(e.g. {DMC_PREFIX}CheetahRun), got {env!r}" + NOT_ON_MJX.get(env, ""))
     task = env[len(DMC_PREFIX):]
     if task not in DMC_TASKS:
         reason = f": {DMC_NOT_OFFERED[task]}" if task in DMC_NOT_OFFERED else ""

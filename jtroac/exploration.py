@@ -23,6 +23,7 @@ class Exploration(NamedTuple):
     j: jax.Array  # accepted backtracking index 0..K, or K + 1 for the fallback to mu
     q_mu: jax.Array  # q_ub(mu)
     q_mean: jax.Array  # q_ub(mu_E), evaluated again after the search
+    predicted: jax.Array = 0.0  # g . (mu_E - mu): the improvement the UCB's linearisation at mu predicts
 
 
 def optimistic_shift(grad: jax.Array, std: jax.Array, delta: jax.Array) -> jax.Array:
@@ -77,7 +78,7 @@ def explore(
     mean = jnp.where(optimistic & ~fell_back, candidate(jnp.minimum(j, max_backtracks)), mu)
     j = jnp.where(optimistic, j, 0)
     q_mean = q_ub(mean)
-    return Exploration(mean=mean, j=j, q_mu=q_mu, q_mean=q_mean)
+    return Exploration(mean=mean, j=j, q_mu=q_mu, q_mean=q_mean, predicted=jnp.dot(grad, mean - mu))
 
 
 def exploration_mean(q_ub, mu, std, *, delta, alpha, max_backtracks, line_search):

@@ -34,10 +34,20 @@ class HParams:
     lr_critic: jnp.ndarray = 3e-4  # Table 1
     lr_temperature: jnp.ndarray = 3e-4  # the official OAC code uses the actor's rate
     reward_scale: jnp.ndarray = 1.0  # the official OAC code's default
+    # Beyond the paper (its section 6.2): critics that bootstrap from their own targets, and a KL
+    # bound that adapts as a trust region's radius does (jtroac.trust_region).
+    independent_targets: jnp.ndarray = False  # each critic from its own target network (MSG), not the shared Q_LB
+    adaptive_delta: jnp.ndarray = False  # delta follows the ratio of actual to predicted UCB improvement
+    delta_min: jnp.ndarray = 0.01  # the adaptive delta's floor
+    delta_max: jnp.ndarray = 100.0  # and its cap
+    rho_low: jnp.ndarray = 0.25  # a ratio below it shrinks delta
+    rho_high: jnp.ndarray = 0.75  # one above it, with the first candidate accepted, grows delta
+    delta_grow: jnp.ndarray = 2.0  # delta's factor when it grows
+    delta_shrink: jnp.ndarray = 0.25  # and when it shrinks
 
     def as_arrays(self) -> "HParams":
         """Concrete dtypes, so that presets of different algorithms stack into one pytree."""
-        dtypes = {"max_backtracks": jnp.int32, "line_search": jnp.bool_}
+        dtypes = {"max_backtracks": jnp.int32, **{name: jnp.bool_ for name in BOOLS}}
         return self.replace(**{name: jnp.asarray(getattr(self, name), dtypes.get(name, jnp.float32))
                                for name in FIELDS})
 
@@ -54,7 +64,10 @@ class HParams:
               f"{', '.join(cls.__dataclass_fields__)}")
         for field, value in fields.items():
             check_value(field, value)
-        return cls().replace(**{**fields, **DEFINING[algo]})
+        hp = cls().replace(**{**fields, **DEFINING[algo]})
+        check(hp.delta_min <= hp.delta_max, f"--delta-min ({hp.delta_min:g}) must not exceed --delta-max ({hp.delta_max:g})")
+        check(hp.rho_low < hp.rho_high, f"--rho-low ({hp.rho_low:g}) must be below --rho-high ({hp.rho_high:g})")
+        return hp
 
     def as_dict(self) -> dict:
         """Plain Python numbers, as config.json records them."""
@@ -62,9 +75,11 @@ class HParams:
 
 
 FIELDS = tuple(HParams.__dataclass_fields__)
+BOOLS = ("line_search", "independent_targets", "adaptive_delta")
 
 # The command-line option that sets each field, for messages.
-OPTIONS = {"max_backtracks": "--K", "lr_actor": "--lr", "lr_critic": "--lr", "lr_temperature": "--lr"}
+OPTIONS = {"max_backtracks": "--K", "lr_actor": "--lr", "lr_critic": "--lr", "lr_temperature": "--lr",
+           "independent_targets": "--targets", "adaptive_delta": "--delta-rule"}
 
 
 def option(field: str) -> str:
@@ -96,6 +111,12 @@ RULES = {
     "lr_critic": (_positive_finite, "must be a finite number > 0"),
     "lr_temperature": (_positive_finite, "must be a finite number > 0"),
     "reward_scale": (_positive_finite, "must be a finite number > 0"),
+    "delta_min": (_positive_finite, "must be a finite number > 0 (the adaptive delta's floor)"),
+    "delta_max": (_positive_finite, "must be a finite number > 0 (the adaptive delta's cap)"),
+    "rho_low": (math.isfinite, "must be a finite number"),
+    "rho_high": (math.isfinite, "must be a finite number"),
+    "delta_grow": (lambda g: 1.0 < g < math.inf, "must be a finite number > 1"),
+    "delta_shrink": (lambda f: 0.0 < f < 1.0, "must be in (0, 1)"),
 }
 
 
@@ -107,8 +128,8 @@ def check_value(field: str, value) -> None:
         check(value >= 0, f"--K must be an integer >= 0 (the number of backtracking steps), got {value}")
         check(value <= MAX_K, f"--K must be at most {MAX_K} (the j histogram keeps K + 2 counts per agent), got {value}")
         return
-    if field == "line_search":
-        check(isinstance(value, (bool, np.bool_)), f"line_search must be a bool, got {value!r}")
+    if field in BOOLS:
+        check(isinstance(value, (bool, np.bool_)), f"{field} must be a bool, got {value!r}")
         return
     valid, rule = RULES[field]
     check(isinstance(value, (int, float, np.number)) and not isinstance(value, bool),
@@ -119,4 +140,6 @@ def check_value(field: str, value) -> None:
 
 
 # What makes each algorithm itself: SAC = {delta: 0}, OAC = no line search, TROAC = line search.
-DEFINING = {"sac": {"delta": 0.0, "line_search": False}, "oac": {"line_search": False}, "troac": {"line_search": True}}
+# SAC has no delta to adapt.
+DEFINING = {"sac": {"delta": 0.0, "line_search": False, "adaptive_delta": False}, "oac": {"line_search": False},
+            "troac": {"line_search": True}}

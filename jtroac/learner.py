@@ -1,9 +1,11 @@
 """SAC's learner (Haarnoja et al. 2018/2019, as in the official OAC code): one update step,
 composed of the losses of `jtroac.losses`.
 
-Twin critics with Polyak targets, the critic target's lower bound `Q_LB` with `beta_LB`
-(beta_LB = -1 is clipped double-Q), a tanh-Gaussian actor and automatic temperature with
-target entropy -|A|. Shared unchanged by SAC, OAC and TROAC.
+A critic ensemble (twin critics by default) with Polyak targets; the critic target from the
+target ensemble's lower bound `Q_LB = mean + beta_LB std` shared by all members (beta_LB = -1
+with two critics is clipped double-Q), or each member's from its own target network
+(`independent_targets`, as MSG); a tanh-Gaussian actor trained on the current ensemble's Q_LB,
+and automatic temperature with target entropy -|A|. Shared unchanged by SAC, OAC and TROAC.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from flax import struct
 
 from jtroac import losses
 from jtroac.hparams import HParams
-from jtroac.networks import Actor, Critic, confidence_bound, tanh_gaussian_sample
+from jtroac.networks import NUM_CRITICS, Actor, Critic, confidence_bound, ensemble_spread, tanh_gaussian_sample
 
 
 class Networks(NamedTuple):
@@ -25,8 +27,8 @@ class Networks(NamedTuple):
     critic: Critic
 
 
-def make_networks(hidden: Sequence[int], action_size: int) -> Networks:
-    return Networks(actor=Actor(tuple(hidden), action_size), critic=Critic(tuple(hidden)))
+def make_networks(hidden: Sequence[int], action_size: int, critics: int = NUM_CRITICS) -> Networks:
+    return Networks(actor=Actor(tuple(hidden), action_size), critic=Critic(tuple(hidden), critics))
 
 
 class Batch(NamedTuple):
@@ -54,6 +56,8 @@ class Losses(NamedTuple):
     temperature_loss: jax.Array
     entropy: jax.Array  # -E[log pi(a|s)] over the batch
     temperature: jax.Array  # the temperature this step used
+    critic_spread: jax.Array  # the ensemble's mean std at the batch's (s, a)
+    td_calibration: jax.Array  # the batch's correlation of that std with |TD error| of the ensemble's mean
 
 
 def _adam(learning_rate):
@@ -80,11 +84,14 @@ def init(key, nets: Networks, hp: HParams, observation_size: int, action_size: i
 
 
 def critic_target(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams, temperature):
-    """The TD target of `losses.critic_target`, with a' ~ pi(s') and the target critics' Q_LB."""
+    """The TD targets of `losses.critic_target`, one per critic [B, N], with a' ~ pi(s'): the
+    target ensemble's Q_LB for every member (shared), or each member's own target network's Q
+    (hp.independent_targets, MSG: no member bootstraps from another's estimate)."""
     mu, std = nets.actor.apply(learner.actor_params, batch.next_obs)
     next_action, next_log_prob = tanh_gaussian_sample(key, mu, std)
-    q_next = nets.critic.apply(learner.target_critic_params, batch.next_obs, next_action)
-    return losses.critic_target(batch.reward, batch.terminated, confidence_bound(q_next, hp.beta_lb), next_log_prob,
+    q_next = nets.critic.apply(learner.target_critic_params, batch.next_obs, next_action)  # [B, N]
+    next_q = jnp.where(hp.independent_targets, q_next, confidence_bound(q_next, hp.beta_lb)[:, None])
+    return losses.critic_target(batch.reward[:, None], batch.terminated[:, None], next_q, next_log_prob[:, None],
                                 temperature, hp.gamma, hp.reward_scale)
 
 
@@ -125,9 +132,13 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
     target = critic_target(nets, learner, batch, k_target, hp, temperature)
 
     def critic_loss(params):
-        return losses.critic_loss(nets.critic.apply(params, batch.obs, batch.action), target)
+        q = nets.critic.apply(params, batch.obs, batch.action)
+        return losses.critic_loss(q, target), q
 
-    loss_critic, critic_grads = jax.value_and_grad(critic_loss)(learner.critic_params)
+    (loss_critic, q_data), critic_grads = jax.value_and_grad(critic_loss, has_aux=True)(learner.critic_params)
+    # Is the ensemble's disagreement where its error is? Its std against the TD error of its mean.
+    spread = ensemble_spread(q_data)
+    td_error = jnp.abs(jnp.mean(target, axis=-1) - jnp.mean(q_data, axis=-1))
 
     actor_params, actor_opt = _adam_step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
     critic_params, critic_opt = _adam_step(_adam(hp.lr_critic), critic_grads, learner.critic_opt,
@@ -148,5 +159,7 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
         temperature_loss=loss_temperature,
         entropy=-jnp.mean(log_prob),
         temperature=temperature,
+        critic_spread=jnp.mean(spread),
+        td_calibration=losses.batch_correlation(spread, td_error),
     )
     return learner, step_losses

@@ -16,8 +16,16 @@ def critic_target(reward, terminated, next_q_lb, next_log_prob, temperature, gam
 
 
 def critic_loss(q, target):
-    """One mean squared TD error per critic, summed (rlkit's qf1_loss + qf2_loss): q [B, 2], target [B]."""
-    return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(target)[:, None]) ** 2, axis=0))
+    """One mean squared TD error per critic, summed (rlkit's qf1_loss + qf2_loss): q [B, N], and
+    target [B, N], one per member (a target shared by all broadcasts as [B, 1])."""
+    return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(target)) ** 2, axis=0))
+
+
+def batch_correlation(x, y):
+    """Pearson's correlation of x and y [B] over the batch; 0 where either is constant."""
+    dx, dy = x - jnp.mean(x), y - jnp.mean(y)
+    scale = jnp.sqrt(jnp.sum(dx * dx) * jnp.sum(dy * dy))
+    return jnp.where(scale > 0, jnp.sum(dx * dy) / jnp.where(scale > 0, scale, 1.0), 0.0)
 
 
 def actor_loss(log_prob, q_lb, temperature):

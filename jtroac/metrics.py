@@ -2,8 +2,10 @@
 
 Counted only for exploration steps (after warm-up): action histograms over 41 fixed bins
 on [-1, 1], boundary counts (|a| > 0.95), the discontinuity cost of consecutive actions
-within an episode (Eq. 5), and line-search statistics. Training returns count every
-episode that ended in the epoch; losses every gradient step.
+within an episode (Eq. 5), line-search statistics, the critic ensemble's spread at the
+exploration action and the trust region's improvement ratio rho (jtroac.trust_region).
+Training returns count every episode that ended in the epoch; losses, the ensemble's spread
+and its calibration against the TD error every gradient step.
 """
 
 from __future__ import annotations
@@ -12,10 +14,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jtroac.config import HISTOGRAM_BINS
+from jtroac.config import HISTOGRAM_BINS, RHO_EDGES
 from jtroac.exploration import Exploration
+from jtroac.trust_region import improvement_ratio
 
 BOUNDARY = 0.95
+RHO_BINS = len(RHO_EDGES) + 1  # the bins between RHO_EDGES, and one beyond each end
 
 
 @struct.dataclass
@@ -29,6 +33,8 @@ class Accumulator:
     fallbacks: jax.Array  # j == K + 1, for each agent's own K
     ucb_gain_sum: jax.Array  # q_ub(mu_E) - q_ub(mu), 0 for SAC and for fallbacks
     not_improving: jax.Array  # accepted TROAC candidates with q_ub(mu_E) <= q_ub(mu): must stay 0
+    spread_sum: jax.Array  # the critic ensemble's std at the exploration action (s, tanh(mu_E))
+    rho_histogram: jax.Array  # [RHO_BINS] counts of rho at the optimistic agents' informative steps
     episodes: jax.Array
     return_sum: jax.Array
     updates: jax.Array
@@ -37,6 +43,8 @@ class Accumulator:
     temperature_loss_sum: jax.Array
     entropy_sum: jax.Array
     temperature_sum: jax.Array
+    critic_spread_sum: jax.Array
+    td_calibration_sum: jax.Array
 
 
 def init(action_size: int, k_max: int) -> Accumulator:
@@ -51,6 +59,8 @@ def init(action_size: int, k_max: int) -> Accumulator:
         fallbacks=zero_i,
         ucb_gain_sum=zero_f,
         not_improving=zero_i,
+        spread_sum=zero_f,
+        rho_histogram=jnp.zeros((RHO_BINS,), jnp.int32),
         episodes=zero_i,
         return_sum=zero_f,
         updates=zero_i,
@@ -59,7 +69,14 @@ def init(action_size: int, k_max: int) -> Accumulator:
         temperature_loss_sum=zero_f,
         entropy_sum=zero_f,
         temperature_sum=zero_f,
+        critic_spread_sum=zero_f,
+        td_calibration_sum=zero_f,
     )
+
+
+def rho_bins(rho: jax.Array) -> jax.Array:
+    """Bin index in 0..RHO_BINS - 1: 0 below RHO_EDGES[0], RHO_BINS - 1 from RHO_EDGES[-1] on."""
+    return jnp.searchsorted(jnp.asarray(RHO_EDGES, jnp.float32), rho, side="right").astype(jnp.int32)
 
 
 def histogram_bins(action: jax.Array) -> jax.Array:
@@ -75,8 +92,10 @@ def add_exploration(
     has_previous: jax.Array,
     search: Exploration,
     hp,
+    spread: jax.Array,
 ) -> Accumulator:
-    """Counts one vector step of exploration actions: action [N, A], search fields [N, ...], hp: HParams."""
+    """Counts one vector step of exploration actions: action [N, A], search fields [N, ...], hp: HParams,
+    spread [N]: the critic ensemble's std at each state's exploration action."""
     n, a = action.shape
     one_hot = jax.nn.one_hot(histogram_bins(action), HISTOGRAM_BINS, dtype=jnp.int32)  # [N, A, 41]
     jump = jnp.linalg.norm(action - previous_action, axis=-1)  # Eq. 5
@@ -88,6 +107,9 @@ def add_exploration(
     accepted_troac = hp.line_search & optimistic & ~fell_back
     gain = jnp.where(optimistic & ~fell_back, search.q_mean - search.q_mu, 0.0)
     not_improving = accepted_troac & (search.q_mean <= search.q_mu)
+    rho, informative = improvement_ratio(search)
+    rho_counted = optimistic & ~fell_back & informative
+    rho_one_hot = jax.nn.one_hot(rho_bins(rho), RHO_BINS, dtype=jnp.int32) * rho_counted[:, None]
     return acc.replace(
         exploration_steps=acc.exploration_steps + n,
         action_histogram=acc.action_histogram + one_hot.sum(0),
@@ -98,6 +120,8 @@ def add_exploration(
         fallbacks=acc.fallbacks + fell_back.sum().astype(jnp.int32),
         ucb_gain_sum=acc.ucb_gain_sum + gain.sum(),
         not_improving=acc.not_improving + not_improving.sum().astype(jnp.int32),
+        spread_sum=acc.spread_sum + spread.sum(),
+        rho_histogram=acc.rho_histogram + rho_one_hot.sum(0),
     )
 
 
@@ -117,6 +141,8 @@ def add_losses(acc: Accumulator, losses) -> Accumulator:
         temperature_loss_sum=acc.temperature_loss_sum + losses.temperature_loss.sum(),
         entropy_sum=acc.entropy_sum + losses.entropy.sum(),
         temperature_sum=acc.temperature_sum + losses.temperature.sum(),
+        critic_spread_sum=acc.critic_spread_sum + losses.critic_spread.sum(),
+        td_calibration_sum=acc.td_calibration_sum + losses.td_calibration.sum(),
     )
 
 
@@ -138,12 +164,16 @@ def summarize(acc: Accumulator) -> dict:
         "fallback_fraction": _mean(acc.fallbacks.astype(jnp.float32), steps),
         "ucb_gain": _mean(acc.ucb_gain_sum, steps),
         "not_improving": acc.not_improving,
+        "exploration_spread": _mean(acc.spread_sum, steps),
         "critic_loss": _mean(acc.critic_loss_sum, acc.updates),
         "actor_loss": _mean(acc.actor_loss_sum, acc.updates),
         "temperature_loss": _mean(acc.temperature_loss_sum, acc.updates),
         "entropy": _mean(acc.entropy_sum, acc.updates),
         "temperature": _mean(acc.temperature_sum, acc.updates),
+        "critic_spread": _mean(acc.critic_spread_sum, acc.updates),
+        "td_calibration": _mean(acc.td_calibration_sum, acc.updates),
         "gradient_steps": acc.updates,
         "action_histogram": acc.action_histogram,
         "j_histogram": acc.j_histogram,
+        "rho_histogram": acc.rho_histogram,
     }

@@ -1,4 +1,5 @@
-"""Tanh-Gaussian actor and a twin critic held as one ensemble (one fused call for both Q's)."""
+"""Tanh-Gaussian actor and a critic ensemble held as one network (one fused call for all its Q's):
+two members by default, the paper's twin critics."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # the official OAC / rlkit clamp
-NUM_CRITICS = 2
+NUM_CRITICS = 2  # the paper's twin critics; --critics sets another ensemble size
 
 
 class MLP(nn.Module):
@@ -38,9 +39,10 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Q(s, a) for NUM_CRITICS independently initialised networks: output [..., NUM_CRITICS]."""
+    """Q(s, a) for `size` independently initialised networks: output [..., size]."""
 
     hidden: Sequence[int]
+    size: int = NUM_CRITICS
 
     @nn.compact
     def __call__(self, obs, action):
@@ -50,7 +52,7 @@ class Critic(nn.Module):
             split_rngs={"params": True},
             in_axes=None,
             out_axes=-1,
-            axis_size=NUM_CRITICS,
+            axis_size=self.size,
         )
         x = jnp.concatenate([obs, action], axis=-1)
         return ensemble(self.hidden, 1)(x)[..., 0, :]
@@ -68,8 +70,16 @@ def tanh_gaussian_sample(key, mu, std):
     return jnp.tanh(pre_tanh), log_prob - log_det
 
 
+def ensemble_spread(q: jax.Array) -> jax.Array:
+    """The ensemble's standard deviation over the last axis (of the members themselves, ddof 0).
+    Two members: |Q1 - Q2| / 2, computed as such, so that the paper's twin critics keep their
+    exact rule."""
+    if q.shape[-1] == 2:
+        return jnp.abs(q[..., 0] - q[..., 1]) / 2.0
+    return jnp.std(q, axis=-1)
+
+
 def confidence_bound(q: jax.Array, beta: jax.Array) -> jax.Array:
-    """mean + beta * |Q1 - Q2| / 2 over the last axis: beta_LB = -1 is the min; beta_UB gives Eq. 1."""
-    mean = jnp.mean(q, axis=-1)
-    spread = jnp.abs(q[..., 0] - q[..., 1]) / 2.0
-    return mean + beta * spread
+    """mean + beta * std over the ensemble (the last axis). Two critics: mean + beta |Q1 - Q2| / 2,
+    so beta_LB = -1 is min(Q1, Q2) (clipped double Q), and beta_UB gives Eq. 1."""
+    return jnp.mean(q, axis=-1) + beta * ensemble_spread(q)

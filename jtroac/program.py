@@ -27,11 +27,12 @@ from jtroac import buffer as replay
 from jtroac import learner as learner_lib
 from jtroac import metrics
 from jtroac import normalizer
+from jtroac import trust_region
 from jtroac.config import Config
 from jtroac.envs import AutoReset, EnvState, make_env, step_keeping_types, strip_weak_types
 from jtroac.exploration import Exploration, explore
 from jtroac.hparams import HParams
-from jtroac.networks import confidence_bound
+from jtroac.networks import confidence_bound, ensemble_spread
 from jtroac.sharding import agent_sharding, put
 from jtroac.sweep import check_fits, stack
 
@@ -44,6 +45,7 @@ class AgentState:
     obs_stats: normalizer.Stats  # running observation statistics (used with normalize_observations)
     previous_action: jax.Array  # [num_envs, A]: the last action, for the discontinuity cost
     has_previous: jax.Array  # [num_envs]: the last action belongs to this episode and was explored
+    delta: jax.Array  # the KL bound exploration uses now: hp.delta, or where it adapts, its current value
     key: jax.Array
     acc: metrics.Accumulator
 
@@ -81,7 +83,7 @@ def make_train(config: Config, env=None) -> Program:
     """Builds the pure functions of one run. `env` overrides the raw environment (tests)."""
     raw_env = env if env is not None else make_env(config.env, config.physics)
     env = AutoReset(raw_env, config.episode_length)
-    nets = learner_lib.make_networks(config.hidden, env.action_size)
+    nets = learner_lib.make_networks(config.hidden, env.action_size, config.critics)
     num_envs, updates = config.num_envs, config.updates_per_step
 
     def init(key, hp: HParams) -> AgentState:
@@ -98,6 +100,7 @@ def make_train(config: Config, env=None) -> Program:
             obs_stats=normalizer.init(env.observation_size),
             previous_action=jnp.zeros((num_envs, env.action_size), jnp.float32),
             has_previous=jnp.zeros((num_envs,), jnp.bool_),
+            delta=jnp.asarray(hp.delta, jnp.float32),
             key=k_agent,
             acc=metrics.init(env.action_size, config.k_max),
         )
@@ -105,15 +108,17 @@ def make_train(config: Config, env=None) -> Program:
     def observe(stats, obs):
         return normalizer.normalize(stats, obs) if config.normalize_observations else obs
 
-    def exploration_means(learner, hp, obs, mu, std) -> Exploration:
+    def exploration_means(learner, hp, delta, obs, mu, std) -> tuple[Exploration, jax.Array]:
+        """Each state's search, and the critic ensemble's std at the action it explores around."""
         def one_state(o, m, s):
             def q_ub(pre_tanh_action):  # current critics, pre-tanh action (official OAC code)
                 q = nets.critic.apply(learner.critic_params, o, jnp.tanh(pre_tanh_action))
                 return confidence_bound(q, hp.beta_ub)
 
-            return explore(
-                q_ub, m, s, delta=hp.delta, alpha=hp.alpha, max_backtracks=hp.max_backtracks, line_search=hp.line_search
+            search = explore(
+                q_ub, m, s, delta=delta, alpha=hp.alpha, max_backtracks=hp.max_backtracks, line_search=hp.line_search
             )
+            return search, ensemble_spread(nets.critic.apply(learner.critic_params, o, jnp.tanh(search.mean)))
 
         return jax.vmap(one_state)(obs, mu, std)
 
@@ -140,11 +145,13 @@ def make_train(config: Config, env=None) -> Program:
         exploring = t * num_envs >= config.warmup
         zeros = jnp.zeros((num_envs,), jnp.float32)
         with jax.named_scope("search"):
-            search = jax.lax.cond(
+            search, spread = jax.lax.cond(
                 exploring,
-                lambda: exploration_means(state.learner, hp, obs, mu, std),
-                lambda: Exploration(mean=mu, j=jnp.zeros((num_envs,), jnp.int32), q_mu=zeros, q_mean=zeros),
+                lambda: exploration_means(state.learner, hp, state.delta, obs, mu, std),
+                lambda: (Exploration(mean=mu, j=jnp.zeros((num_envs,), jnp.int32), q_mu=zeros, q_mean=zeros,
+                                     predicted=zeros), zeros),
             )
+            delta = jnp.where(exploring, trust_region.adapt(state.delta, search, hp), state.delta)
         with jax.named_scope("policy"):
             action = jnp.tanh(search.mean + std * jax.random.normal(k_noise, mu.shape))
         with jax.named_scope("physics"):
@@ -156,7 +163,8 @@ def make_train(config: Config, env=None) -> Program:
         with jax.named_scope("metrics"):
             acc = jax.lax.cond(
                 exploring,
-                lambda a: metrics.add_exploration(a, action, state.previous_action, state.has_previous, search, hp),
+                lambda a: metrics.add_exploration(a, action, state.previous_action, state.has_previous, search, hp,
+                                                  spread),
                 lambda a: a,
                 state.acc,
             )
@@ -175,6 +183,7 @@ def make_train(config: Config, env=None) -> Program:
             env=env_state,
             previous_action=action,
             has_previous=~step.done & exploring,
+            delta=delta,
             key=key,
             acc=acc,
         ), step.done
@@ -215,6 +224,7 @@ def make_train(config: Config, env=None) -> Program:
         summaries = jax.vmap(metrics.summarize)(states.acc)
         summaries["eval_return"] = eval_returns.mean(-1)
         summaries["eval_return_std"] = eval_returns.std(-1)
+        summaries["delta"] = states.delta  # where it adapts, its value at the epoch's end
         summaries[FINITE_STATE] = jax.vmap(finite_state)(states)
         fresh = jax.vmap(lambda _: metrics.init(env.action_size, config.k_max))(states.key)
         return states.replace(key=keys[:, 0], acc=fresh), summaries

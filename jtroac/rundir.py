@@ -27,11 +27,11 @@ import os
 
 import numpy as np
 
-from jtroac.config import HISTOGRAM_BINS, Config, ConfigError, group_of
+from jtroac.config import HISTOGRAM_BINS, RHO_EDGES, Config, ConfigError, group_of
 
 CONFIG, METRICS, HISTOGRAMS, LOCK = "config.json", "metrics.csv", "histograms.npz", ".lock"
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
-PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "boundary_fraction_per_dim")
+PER_EPOCH_ARRAYS = ("action_histogram", "j_histogram", "rho_histogram", "boundary_fraction_per_dim")
 # Per-epoch timing columns of metrics.csv: the only ones that differ between identical runs.
 TIMING = ("epoch_seconds", "train_seconds", "eval_seconds", "compile_seconds", "env_steps_per_s")
 # What the figures read of each file.
@@ -229,6 +229,7 @@ class RunWriter:
                 agents=np.array([a.name for a in self.agents]),
                 algos=np.array([a.algo for a in self.agents]),
                 bin_edges=np.linspace(-1.0, 1.0, HISTOGRAM_BINS + 1),
+                rho_edges=np.asarray(RHO_EDGES),
                 **{name: np.stack(values) for name, values in self.arrays.items()},
             ),
             binary=True,
@@ -449,7 +450,7 @@ def config_option(field: str) -> str:
 
 def check_resumable(run_dir: str, config: Config, agents):
     """Stops with the differing options when the run in run_dir was not made with this config."""
-    from jtroac.hparams import option
+    from jtroac.hparams import HParams, option
     from jtroac.sweep import GRID, IGNORED
 
     saved = read_config(run_dir)
@@ -470,7 +471,8 @@ def check_resumable(run_dir: str, config: Config, agents):
     else:
         for agent in agents:  # the fields its algorithm ignores may change: they change nothing
             ignored = {field for name in IGNORED[agent.algo] for field in GRID[name]}
-            old = old_agents[agent.name]
+            # a field newer than the run takes its default, which is what the run did
+            old = {**HParams().as_dict(), **old_agents[agent.name]}
             for key, value in new_agents[agent.name].items():
                 if key not in ignored and not math.isclose(old[key], value, rel_tol=1e-6):
                     differences.append(f"{agent.name} {option(key)} {old[key]:g} -> {value:g}")

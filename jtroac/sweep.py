@@ -25,9 +25,22 @@ GRID = {
     "tau": ("tau",),
     "lr": ("lr_actor", "lr_critic", "lr_temperature"),
     "reward_scale": ("reward_scale",),
+    "targets": ("independent_targets",),
+    "delta_rule": ("adaptive_delta",),
+    "delta_min": ("delta_min",),
+    "delta_max": ("delta_max",),
+    "rho_low": ("rho_low",),
+    "rho_high": ("rho_high",),
+    "delta_grow": ("delta_grow",),
+    "delta_shrink": ("delta_shrink",),
 }
+# Grid options whose values are words: each word's value of the field.
+CHOICES = {"targets": {"shared": False, "independent": True}, "delta_rule": {"fixed": False, "adaptive": True}}
+# The adaptive delta's own options, which a fixed delta ignores.
+TRUST_REGION = {"delta_min", "delta_max", "rho_low", "rho_high", "delta_grow", "delta_shrink"}
 # Grid names that do not change an algorithm's behaviour, so are left out of its agents' names.
-IGNORED = {"sac": {"delta", "beta_ub", "alpha", "K"}, "oac": {"alpha", "K"}, "troac": set()}
+IGNORED = {"sac": {"delta", "beta_ub", "alpha", "K", "delta_rule"} | TRUST_REGION, "oac": {"alpha", "K"},
+           "troac": set()}
 SEED_LIMIT = 2**32  # seeds are 32-bit PRNG keys
 
 
@@ -68,19 +81,29 @@ def make_agents(algos=("troac",), seeds: int = 1, seed: int = 0, **grid) -> list
     for algo in algos:
         for combo in itertools.product(*values.values()):
             point = dict(zip(values, combo))
-            fields = {field: v for name, v in point.items() for field in GRID[name]}
+            fields = {field: CHOICES[name][v] if name in CHOICES else v for name, v in point.items()
+                      for field in GRID[name]}
             hp = HParams.create(algo, **fields)
-            label = "".join(f"-{name}{point[name]:g}" for name in varied if name not in IGNORED[algo])
+            ignored = IGNORED[algo] | (set() if bool(hp.adaptive_delta) else TRUST_REGION)
+            label = "".join(_label(name, point[name]) for name in varied if name not in ignored)
             for i in range(seeds):
                 name = f"{algo}{label}-seed{seed + i}"
                 result.setdefault(name, Agent(name, algo, seed + i, hp))
     return list(result.values())
 
 
+def _label(name: str, value) -> str:
+    """A grid value in an agent's name: `-delta5`, and a word as itself, `-independent`."""
+    return f"-{value}" if name in CHOICES else f"-{name}{value:g}"
+
+
 def _values(name: str, given) -> tuple:
     """A grid option's values as a tuple, each once, each printing apart in agent names."""
     vals = tuple(given) if isinstance(given, (tuple, list)) else (given,)
     check(bool(vals), f"{_option(name)} needs at least one value")
+    if name in CHOICES:
+        for v in vals:
+            check(v in CHOICES[name], f"{_option(name)} must be one or more of {', '.join(CHOICES[name])}, got {v!r}")
     labels = [f"{v:g}" if not isinstance(v, str) else v for v in vals]
     for i, label in enumerate(labels):  # agent names print values with :g (6 significant digits)
         check(label not in labels[:i], f"{_option(name)} lists values that name one agent "

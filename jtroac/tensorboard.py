@@ -9,7 +9,9 @@ Tags:
 - `timing/COLUMN`: the epoch's timing columns (the same for every agent of the program);
 - `actions/dimD`: the epoch's histogram of exploration actions of dimension D, over 41 equal
   bins of [-1, 1];
-- `line_search/j`: TROAC's accepted backtracking step j, one bin per j (the last: fallback).
+- `line_search/j`: TROAC's accepted backtracking step j, one bin per j (the last: fallback);
+- `trust_region/rho`: OAC's and TROAC's ratio of actual to predicted UCB improvement
+  (jtroac.trust_region), over histograms.npz's rho bins, the outer two drawn one bin wide.
 
 A resumed run writes the epochs after its checkpoint again; its writers purge what an earlier
 process logged from its first epoch on, so each step keeps one value.
@@ -21,7 +23,7 @@ import os
 
 import numpy as np
 
-from jtroac.config import HISTOGRAM_BINS
+from jtroac.config import HISTOGRAM_BINS, RHO_EDGES
 from jtroac.rundir import TIMING
 
 TENSORBOARD = "tensorboard"  # the subdirectory of the run directory
@@ -75,6 +77,9 @@ class TensorBoardLog:
         actions = np.asarray(record.summaries["action_histogram"])  # [agents, dims, bins]
         j = np.asarray(record.summaries["j_histogram"])  # [agents, k_max + 2]
         j_edges = np.arange(j.shape[1] + 1) - 0.5  # bin j holds j
+        rho = np.asarray(record.summaries["rho_histogram"])
+        # the outer bins, unbounded in truth, drawn one bin wide
+        rho_edges = np.concatenate([[RHO_EDGES[0] - 0.25], RHO_EDGES, [RHO_EDGES[-1] + 0.25]])
         for i, (writer, row) in enumerate(zip(self.writers, record.rows)):
             for tag, value in tags_of(row).items():
                 writer.add_scalar(tag, value, step)
@@ -83,6 +88,8 @@ class TensorBoardLog:
                     _histogram(writer, f"actions/dim{d}", actions[i, d], action_edges, step)
             if record.agents[i].algo == "troac":  # the others take the first candidate, always
                 _histogram(writer, "line_search/j", j[i], j_edges, step)
+            if record.agents[i].algo != "sac" and rho[i].sum():  # SAC takes no optimistic step
+                _histogram(writer, "trust_region/rho", rho[i], rho_edges, step)
             writer.flush()
 
     def close(self):

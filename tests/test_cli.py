@@ -98,6 +98,12 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
         (["--episode-length", "3000000000"], "--episode-length must be below 2**31 (the trainer counts in int32)"),
         (["--buffer-size", "3000000000"], "--buffer-size must be below 2**31"),
         (["--batch-size", "2147483648"], "--batch-size must be below 2**31"),
+        (["--critics", "1"], "--critics must be an integer in [2, 64] (an ensemble needs two members to disagree), got 1"),
+        (["--targets", "own"], "--targets must be one or more of shared, independent, got 'own'"),
+        (["--delta-rule", "fixed", "grow"], "--delta-rule must be one or more of fixed, adaptive, got 'grow'"),
+        (["--delta-rule", "adaptive", "--delta-min", "50", "--delta-max", "10"],
+         "--delta-min (50) must not exceed --delta-max (10)"),
+        (["--delta-shrink", "0"], "--delta-shrink must be in (0, 1), got 0"),
     ],
 )
 def test_bad_options_give_one_line_errors(options, fragment, capsys, tmp_path):

@@ -51,7 +51,8 @@ def test_an_unknown_algorithm_is_named():
     ({"num_envs": 3, "utd": 0.5}, "--num-envs * --utd must be a whole number >= 1 (gradient steps per vector step), "
                                   "got 3 * 0.5 = 1.5"),
     ({"env": "cartpole"}, "--env must be one of hopper, halfcheetah, ant, walker2d, humanoid, Hopper-v5, "
-                          "HalfCheetah-v5, Ant-v5, Walker2d-v5, pendulum, got 'cartpole'"),
+                          "HalfCheetah-v5, Ant-v5, Walker2d-v5, pendulum, or dmc:TASK for a DeepMind Control Suite "
+                          "task (e.g. dmc:CheetahRun), got 'cartpole'"),
     ({"env": "pendulum", "physics": "fast"}, "--physics fast sets MJX's solver, and pendulum has none"),
     ({"total_steps": 1000, "epoch_steps": 300, "warmup": 0}, "--steps must be a multiple of --epoch-steps (300), got 1000"),
     ({"num_envs": 7, "epoch_steps": 30_000}, "--epoch-steps must be a multiple of --num-envs (7), got 30000"),

@@ -25,7 +25,14 @@ def nets():
 
 # Jitted: eager op-by-op dispatch (flax init, apply) costs seconds on a 2-core CPU.
 init = jax.jit(L.init, static_argnums=(1, 3, 4))
-critic_target = jax.jit(L.critic_target, static_argnums=0)
+_critic_target = jax.jit(L.critic_target, static_argnums=0)
+
+
+def critic_target(*args):
+    """The shared target, which every critic of the ensemble takes: [B, N] of N equal columns."""
+    targets = _critic_target(*args)
+    np.testing.assert_array_equal(np.asarray(targets), np.asarray(targets[:, :1]).repeat(targets.shape[1], 1))
+    return targets[:, 0]
 update = jax.jit(L.update, static_argnums=0)
 
 
@@ -344,3 +351,77 @@ def test_the_actor_clamps_its_log_std_to_the_official_range():
     log_std = np.log(np.asarray(std, np.float64))
     assert log_std.min() == pytest.approx(networks.LOG_STD_MIN) and log_std.max() == pytest.approx(networks.LOG_STD_MAX)
     assert networks.LOG_STD_MIN == -20.0 and networks.LOG_STD_MAX == 2.0
+
+
+# --- critic ensembles: shared and independent targets ---------------------------------------
+
+
+def test_two_critics_keep_the_papers_rule_bit_for_bit_and_beta_minus_one_is_the_min():
+    q = jax.random.normal(jax.random.PRNGKey(11), (1000, 2)) * 10.0
+    for beta in (-1.0, 4.66):
+        paper = jnp.mean(q, axis=-1) + beta * jnp.abs(q[:, 0] - q[:, 1]) / 2.0
+        np.testing.assert_array_equal(np.asarray(networks.confidence_bound(q, beta)), np.asarray(paper))
+    np.testing.assert_allclose(np.asarray(networks.confidence_bound(q, -1.0)), np.asarray(q.min(-1)), rtol=1e-6, atol=1e-6)
+    q = jnp.array([[1.0, 3.0], [-2.0, -6.0]])  # by hand: the bound is exactly the min
+    np.testing.assert_array_equal(np.asarray(networks.confidence_bound(q, -1.0)), [1.0, -6.0])
+
+
+def test_a_larger_ensemble_takes_its_mean_plus_beta_std():
+    q = jnp.array([[1.0, 2.0, 6.0], [0.0, 0.0, 3.0]])
+    std = np.sqrt([(4 + 1 + 9) / 3, (1 + 1 + 4) / 3])  # the members' own std (ddof 0), by hand
+    np.testing.assert_allclose(np.asarray(networks.ensemble_spread(q)), std, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(networks.confidence_bound(q, -1.0)), [3.0 - std[0], 1.0 - std[1]], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(networks.confidence_bound(q, 2.0)), [3.0 + 2 * std[0], 1.0 + 2 * std[1]],
+                               rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def three(nets):
+    """Networks with a three-critic ensemble, and a learner whose target critics differ from its critics."""
+    nets3 = L.make_networks(HIDDEN, ACT, critics=3)
+    learner = init(jax.random.PRNGKey(0), nets3, HParams().as_arrays(), OBS, ACT)
+    return nets3, learner.replace(target_critic_params=_perturb(learner.critic_params, jax.random.PRNGKey(1)))
+
+
+@pytest.mark.parametrize("independent", [False, True])
+def test_each_critic_bootstraps_from_the_shared_bound_or_its_own_target(three, independent):
+    nets3, learner = three
+    hp = HParams(beta_lb=-0.5, gamma=0.9, reward_scale=2.0, independent_targets=independent).as_arrays()
+    batch = make_batch(jax.random.PRNGKey(12))
+    key = jax.random.PRNGKey(13)
+    target = np.asarray(_critic_target(nets3, learner, batch, key, hp, jnp.float32(0.3)))
+    log_prob, q = _next_parts(nets3, learner.actor_params, learner.target_critic_params, batch.next_obs, key)
+    q, log_prob = np.asarray(q, np.float64), np.asarray(log_prob, np.float64)  # [B, 3]
+    assert target.shape == (B, 3) and np.all(q.std(-1) > 1e-3)  # the members disagree
+    # each member's own target (MSG), or the ensemble's mean - 0.5 std for all of them
+    next_q = q if independent else (q.mean(-1) - 0.5 * q.std(-1))[:, None]
+    not_terminal = 1.0 - np.asarray(batch.terminated, np.float64)[:, None]
+    expected = 2.0 * np.asarray(batch.reward, np.float64)[:, None] + 0.9 * not_terminal * (next_q - 0.3 * log_prob[:, None])
+    np.testing.assert_allclose(target, np.broadcast_to(expected, (B, 3)), rtol=1e-5, atol=1e-5)
+
+
+def test_independent_targets_train_each_critic_on_its_own_target(three):
+    nets3, learner = three
+    hp = HParams(independent_targets=True).as_arrays()
+    batch, key = make_batch(jax.random.PRNGKey(14)), jax.random.PRNGKey(15)
+    _, step_losses = update(nets3, learner, batch, key, hp)
+    # the update's critic loss: its target recomputed with the key the update gives it
+    k_target, _ = jax.random.split(key)
+    temperature = float(step_losses.temperature)
+    target = np.asarray(_critic_target(nets3, learner, batch, k_target, hp, jnp.float32(temperature)), np.float64)
+    q = np.asarray(nets3.critic.apply(learner.critic_params, batch.obs, batch.action), np.float64)
+    assert float(step_losses.critic) == pytest.approx(np.sum(np.mean((q - target) ** 2, axis=0)), rel=1e-4)
+    spread = q.std(-1)
+    td = np.abs(target.mean(-1) - q.mean(-1))
+    assert float(step_losses.critic_spread) == pytest.approx(spread.mean(), rel=1e-4)
+    assert float(step_losses.td_calibration) == pytest.approx(np.corrcoef(spread, td)[0, 1], abs=1e-4)
+
+
+def test_batch_correlation_by_hand():
+    from jtroac.losses import batch_correlation
+
+    x = jnp.array([1.0, 2.0, 3.0])
+    assert float(batch_correlation(x, 2 * x)) == pytest.approx(1.0)
+    assert float(batch_correlation(x, jnp.array([3.0, 2.0, 1.0]))) == pytest.approx(-1.0)
+    assert float(batch_correlation(x, jnp.array([1.0, 3.0, 2.0]))) == pytest.approx(0.5)
+    assert float(batch_correlation(x, jnp.ones(3))) == 0.0  # no spread to correlate: 0, not NaN

@@ -36,7 +36,7 @@ def add(acc, hp, action, previous=None, has_previous=None, s=None):
     previous = jnp.zeros_like(action) if previous is None else jnp.asarray(previous, jnp.float32)
     has_previous = jnp.ones((n,), bool) if has_previous is None else jnp.asarray(has_previous, bool)
     s = search(np.zeros(n), n_action=a) if s is None else s
-    return add_exploration(acc, action, previous, has_previous, s, hp)
+    return add_exploration(acc, action, previous, has_previous, s, hp, jnp.zeros(action.shape[0]))
 
 
 # --- histogram bins ------------------------------------------------------------------------
@@ -192,9 +192,28 @@ def test_vmap_over_agents_uses_each_agents_k():
     hps = jax.tree_util.tree_map(lambda *x: jnp.stack(x), TROAC3, HParams.create("troac", max_backtracks=K_MAX).as_arrays())
     acc = jax.vmap(lambda hp: metrics.init(1, K_MAX))(jnp.arange(2))
     s = search([4, 4, 11], n_action=1)
-    step = jax.jit(jax.vmap(metrics.add_exploration, in_axes=(0, None, None, None, None, 0)))
-    acc = step(acc, jnp.zeros((3, 1)), jnp.zeros((3, 1)), jnp.ones(3, bool), s, hps)
+    step = jax.jit(jax.vmap(metrics.add_exploration, in_axes=(0, None, None, None, None, 0, None)))
+    acc = step(acc, jnp.zeros((3, 1)), jnp.zeros((3, 1)), jnp.ones(3, bool), s, hps, jnp.zeros(3))
     np.testing.assert_array_equal(np.asarray(acc.fallbacks), [3, 1])  # K=3: all three; K=10: only j=11
+
+
+def test_rho_is_binned_on_its_edges_with_one_bin_beyond_each_end():
+    rho = jnp.array([-2.0, -1.0, 0.1, 1.0, 1.99, 2.0, 7.0])
+    np.testing.assert_array_equal(np.asarray(metrics.rho_bins(rho)), [0, 1, 5, 9, 12, 13, 13])
+
+
+def test_rho_is_counted_where_an_optimistic_step_was_taken_and_predicted():
+    # rho = (q_mean - q_mu) / predicted: 0.5, then a fallback, then no prediction, then 1.5
+    s = Exploration(mean=jnp.zeros((4, 1)), j=jnp.array([0, 11, 0, 2], jnp.int32), q_mu=jnp.zeros(4),
+                    q_mean=jnp.array([1.0, 0.0, 0.3, 3.0]), predicted=jnp.array([2.0, 0.0, 0.0, 2.0]))
+    acc = add_exploration(metrics.init(1, K_MAX), jnp.zeros((4, 1)), jnp.zeros((4, 1)), jnp.zeros(4, bool), s,
+                          HParams.create("troac").as_arrays(), jnp.zeros(4))
+    expected = np.zeros(metrics.RHO_BINS, int)
+    expected[[7, 11]] = 1  # 0.5 in [0.5, 0.75), 1.5 in [1.5, 1.75)
+    np.testing.assert_array_equal(np.asarray(acc.rho_histogram), expected)
+    sac = add_exploration(metrics.init(1, K_MAX), jnp.zeros((4, 1)), jnp.zeros((4, 1)), jnp.zeros(4, bool), s,
+                          HParams.create("sac").as_arrays(), jnp.zeros(4))
+    assert int(sac.rho_histogram.sum()) == 0  # SAC takes no optimistic step
 
 
 # --- episodes and losses -------------------------------------------------------------------
@@ -218,13 +237,17 @@ def test_losses_average_over_gradient_steps():
         temperature_loss=jnp.array([0.5, 0.5]),
         entropy=jnp.array([2.0, 4.0]),
         temperature=jnp.array([1.0, 0.5]),
+        critic_spread=jnp.array([0.2, 0.4]),
+        td_calibration=jnp.array([0.1, -0.5]),
     )
     acc = jax.jit(metrics.add_losses)(metrics.init(1, K_MAX), losses)
     out = summarize(acc)
     assert int(out["gradient_steps"]) == 2
+    names = ("critic_loss", "actor_loss", "temperature_loss", "entropy", "temperature", "critic_spread", "td_calibration")
     chex.assert_trees_all_close(
-        {k: out[k] for k in ("critic_loss", "actor_loss", "temperature_loss", "entropy", "temperature")},
-        {"critic_loss": 2.0, "actor_loss": -1.5, "temperature_loss": 0.5, "entropy": 3.0, "temperature": 0.75},
+        {k: out[k] for k in names},
+        {"critic_loss": 2.0, "actor_loss": -1.5, "temperature_loss": 0.5, "entropy": 3.0, "temperature": 0.75,
+         "critic_spread": 0.3, "td_calibration": -0.2},
     )
 
 
@@ -235,8 +258,9 @@ class MetricsVariants(chex.TestCase):
         previous = jnp.array([[0.0, 0.0], [1.0, 0.0]], jnp.float32)
         has_previous = jnp.array([True, False])
         count = self.variant(lambda acc: add_exploration(acc, action, previous, has_previous,
-                                                         search(np.array([0, 4])), TROAC3))
+                                                         search(np.array([0, 4])), TROAC3, jnp.array([0.5, 1.5])))
         acc = count(metrics.init(2, K_MAX))
+        chex.assert_trees_all_close(acc.spread_sum, 2.0)  # the ensemble's std at both states, summed
         chex.assert_trees_all_equal(acc.boundary, jnp.array([1, 1], jnp.int32))  # 1.0 and 0.96 > 0.95
         chex.assert_trees_all_close(acc.discontinuity_sum, 0.5)  # the second env's jump starts a new episode
         chex.assert_trees_all_equal((acc.fallbacks, acc.j_histogram[0], acc.j_histogram[4]), (1, 1, 1))

@@ -317,3 +317,32 @@ def test_the_matmul_precision_reaches_every_program_built_from_the_run(precision
     for text in (steps, evaluation):
         assert "dot_general" in text
         assert ("HIGHEST" in text) == (precision == "highest")  # the default leaves matmuls to the device
+
+
+def test_ensembles_and_adaptive_deltas_are_agents_of_the_same_compiled_program():
+    from jtroac.sweep import make_agents
+
+    config = dataclasses.replace(TINY, critics=3)
+    trainer = make_train(config)
+    agents = make_agents(("sac", "oac", "troac"), targets=("shared", "independent"), delta_rule=("fixed", "adaptive"))
+    assert [a.name for a in agents] == [
+        "sac-shared-seed0", "sac-independent-seed0",
+        "oac-shared-fixed-seed0", "oac-shared-adaptive-seed0", "oac-independent-fixed-seed0",
+        "oac-independent-adaptive-seed0", "troac-shared-fixed-seed0", "troac-shared-adaptive-seed0",
+        "troac-independent-fixed-seed0", "troac-independent-adaptive-seed0"]
+    keys, hparams = stack_agents(agents)
+    states = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+    assert states.learner.critic_params["params"]["VmapMLP_0"]["Dense_0"]["kernel"].shape[:2] == (10, 3)
+    epoch = jax.jit(chex.assert_max_traces(trainer.run_epoch, n=1))
+    for e in range(2):
+        states, summary = epoch(states, hparams, jnp.int32(e * config.steps_per_epoch))
+    delta = np.asarray(summary["delta"])
+    adaptive = np.array(["adaptive" in a.name for a in agents])
+    np.testing.assert_allclose(delta[~adaptive], [0.0, 0.0] + [23.5298] * 4, rtol=1e-6)  # fixed: as given
+    assert np.all(delta[adaptive] != np.float32(23.5298)) and np.all((delta >= 0) & (delta <= 100))
+    assert np.all(np.asarray(summary["rho_histogram"])[2:].sum(-1) > 0)  # OAC's and TROAC's ratios counted
+    for name in ("exploration_spread", "critic_spread", "td_calibration"):
+        assert np.all(np.isfinite(np.asarray(summary[name]))), name
+    # shared and independent targets train differently from the same start
+    critic = np.asarray(summary["critic_loss"])
+    assert critic[0] != critic[1] and critic[2] != critic[4]

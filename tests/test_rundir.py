@@ -12,6 +12,7 @@ from jtroac.rundir import RunWriter, epoch_rows
 def summaries(epoch: int) -> dict:
     """One epoch's summaries for two agents: the per-epoch arrays and one scalar each."""
     return {"action_histogram": np.full((2, 1, 4), epoch), "j_histogram": np.full((2, 3), epoch),
+            "rho_histogram": np.full((2, 14), epoch),
             "boundary_fraction_per_dim": np.full((2, 1), 0.1 * epoch), "eval_return": np.array([epoch, -epoch])}
 
 
