@@ -192,6 +192,99 @@ def twins(task: str, batches, physics=("brax", "fast"), steps: int = 50, big_bat
     return results
 
 
+# MJX's two implementations of the same physics: its own JAX code, and MuJoCo Warp (warp-lang).
+IMPLS = ("jax", "warp")
+IMPL_ENVS = ("hopper", "halfcheetah", "ant")
+# The solver options an env may set on its MJX model apart from its MuJoCo model (Brax's ant does).
+SOLVER_OPTIONS = ("timestep", "solver", "iterations", "ls_iterations", "integrator", "disableflags", "cone",
+                  "tolerance", "ls_tolerance", "impratio")
+
+
+def env_model(env_name: str, physics: str = "brax"):
+    """(MuJoCo model, frame skip) of a task under `physics`: a copy of its MjModel carrying the
+    solver options of its MJX model, so that either implementation, built from it, runs the
+    physics the task trains on."""
+    import copy
+
+    raw = jtroac.envs.make_env(env_name, physics)
+    model = copy.copy(raw.sys.mj_model)
+    for name in SOLVER_OPTIONS:
+        setattr(model.opt, name, np.asarray(getattr(raw.sys.opt, name)).item())
+    return model, int(raw._n_frames)
+
+
+def impl_rollout(model, impl: str, n_frames: int, batch: int, steps: int):
+    """(rollout, start, keys): `steps` env steps (n_frames physics steps each) of `batch` envs
+    under one vmap, random actions as controls, from the model's initial state jittered."""
+    from mujoco import mjx
+
+    mx = mjx.put_model(model, impl=impl)
+    first = mjx.make_data(model, impl=impl)
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)
+    start = jax.jit(jax.vmap(lambda k: first.replace(qpos=first.qpos + 0.01 * jax.random.normal(k, first.qpos.shape))))
+
+    def env_step(data, action):
+        data = data.replace(ctrl=action)
+        return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
+
+    @jax.jit
+    def rollout(data, key):
+        def one(data, k):
+            return jax.vmap(env_step)(data, jax.random.uniform(k, (batch, model.nu), minval=-1, maxval=1)), None
+        return jax.lax.scan(one, data, jax.random.split(key, steps))[0]
+
+    return rollout, start, keys
+
+
+def impl_agreement(model, impl: str, n_frames: int, steps: int = 300, seed: int = 0) -> dict:
+    """How far one env step of `impl` lands from C MuJoCo's, re-synced to C's state before every
+    step, over `steps` steps of random actions: the worst |x - x_C| / (1 + |x_C|) of qpos and qvel."""
+    import mujoco
+    from mujoco import mjx
+
+    mx = mjx.put_model(model, impl=impl)
+
+    @jax.jit
+    def env_step(data, action):
+        data = data.replace(ctrl=action)
+        return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
+
+    rng = np.random.default_rng(seed)
+    c = mujoco.MjData(model)
+    c.qpos[:] = model.qpos0 + 0.01 * rng.standard_normal(model.nq)
+    mujoco.mj_forward(model, c)
+    worst = {"qpos": 0.0, "qvel": 0.0}
+    for _ in range(steps):
+        action = rng.uniform(-1, 1, model.nu)
+        ours = env_step(mjx.put_data(model, c, impl=impl), jnp.asarray(action, jnp.float32))
+        c.ctrl[:] = action
+        for _ in range(n_frames):
+            mujoco.mj_step(model, c)
+        for name in worst:
+            theirs = getattr(c, name)
+            error = np.abs(np.asarray(getattr(ours, name), np.float64) - theirs) / (1 + np.abs(theirs))
+            worst[name] = max(worst[name], float(error.max()))
+    return {f"worst_{name}_error": value for name, value in worst.items()}
+
+
+def impls(env_name: str, batches, steps: int = 50, big_batch_steps: int = 10, agreement_steps: int = 300) -> list[dict]:
+    """Raw env steps/s of the task's physics under each of IMPLS at each batch, and each one's
+    agreement with C MuJoCo; the jax implementation's figure first (the baseline)."""
+    model, n_frames = env_model(env_name)
+    rows = []
+    for impl in IMPLS:
+        agreement = impl_agreement(model, impl, n_frames, agreement_steps)
+        for batch in batches:
+            rollout, start, keys = impl_rollout(model, impl, n_frames, batch, steps if batch <= 128 else big_batch_steps)
+            state = start(keys)
+            first_call_s, seconds = time_steady(rollout, state)
+            n = steps if batch <= 128 else big_batch_steps
+            rows.append({"part": f"{env_name} physics b{batch} impl {impl}", "env": env_name, "impl": impl,
+                         "batch": batch, "env_steps_per_s": batch * n / seconds, "first_call_s": first_call_s,
+                         **agreement})
+    return rows
+
+
 def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) -> dict:
     """Brax's own SAC trainer for 2 * epoch_env_steps env steps (3 evals: 2 epochs); steady env
     steps/s of its last epoch. Brax takes its prefill (min_replay_size) out of num_timesteps, so
@@ -548,7 +641,7 @@ def fmt(value, spec: str) -> str:
     return "" if value is None else format(value, spec)
 
 
-PARTS = ("paper", "sweep", "brax", "fast", "xla", "learner", "search", "ceiling", "twins", "profile")
+PARTS = ("paper", "sweep", "brax", "fast", "xla", "learner", "search", "ceiling", "twins", "impls", "profile")
 PROFILE_REGIMES = ("paper", "brax")
 XLA_REGIMES = ("paper", "sweep", "brax")  # part xla: 1 agent at 1 env, 15 agents at 1 env, Brax's settings
 MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no pendulum
@@ -556,7 +649,8 @@ MJX_PARTS = ("paper", "brax", "fast")  # Brax's SAC trainer, or physics fast: no
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {', '.join(PARTS)}")
+    parser.add_argument("--parts", default=",".join(p for p in PARTS if p != "impls"),  # impls needs warp-lang
+                        help=f"comma-separated, of {', '.join(PARTS)} (default: all but impls)")
     parser.add_argument("--env", default="hopper", choices=jtroac.ENVS)
     parser.add_argument("--epoch-steps", type=int, default=12800,
                         help="env steps per agent per timed epoch at Brax's settings (128 envs)")
@@ -573,6 +667,8 @@ def main(argv=None):
                              "XLA setting (fewer for a shorter benchmark)")
     parser.add_argument("--twin-batches", default="1,128,3840",
                         help="batches of part twins (each Gymnasium task, or --env's alone, against its Brax twin)")
+    parser.add_argument("--impl-envs", default=",".join(IMPL_ENVS),
+                        help="part impls: comma-separated tasks whose physics MJX's jax and warp implementations step")
     parser.add_argument("--out", default="bench-out")
     parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid), run nothing")
     args = parser.parse_args(argv)
@@ -595,6 +691,12 @@ def main(argv=None):
     profile_regimes = choices_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
     xla_regimes = choices_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
     algos = choices_of("--algos", args.algos, jtroac.ALGOS)  # before the Brax run that comes first, not after it
+    impl_envs = choices_of("--impl-envs", args.impl_envs, jtroac.config.BRAX_ENVS)
+    if "impls" in parts:
+        from mujoco.mjx import warp as mjx_warp
+
+        if not mjx_warp.WARP_INSTALLED:
+            parser.error("--parts impls: MJX's warp implementation needs warp-lang: pip install \"mujoco-mjx[warp]\"")
     brax_like = hopper_settings()  # jtroac's side of Brax's hopper settings, checked before anything runs
     if args.check:
         return 0
@@ -676,6 +778,13 @@ def main(argv=None):
                     baseline(result["part"], result)
                 else:
                     record(result, f"{result['twin']} ceiling b{result['batch']} brax")
+    if "impls" in parts:  # MJX's jax implementation is each batch's baseline, warp its rival
+        for env_name in impl_envs:
+            for result in impls(env_name, [int(b) for b in args.twin_batches.split(",")]):
+                if result["impl"] == "jax":
+                    baseline(result["part"], result)
+                else:
+                    record(result, result["part"].replace(" impl warp", " impl jax"))
     if "ceiling" in parts:
         for batch in (1, 15, 128, 15 * args.sweep_envs):  # batch 1 first: where jtroac trails Brax
             baseline(f"ceiling-{batch}", ceiling(args.env, batch, "brax"))

@@ -236,6 +236,7 @@ def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path,
     (["--xla-regimes", "paper,fast"], "--xla-regimes: unknown fast; choose from paper, sweep, brax"),
     (["--profile-regimes", ","], "--profile-regimes: unknown none given; choose from paper, brax"),
     (["--algos", "sac,toac"], "--algos: unknown toac; choose from sac, oac, troac"),
+    (["--impl-envs", "hopper,pendulum"], "--impl-envs: unknown pendulum; choose from hopper, halfcheetah, ant"),
 ])
 def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
     import bench
@@ -248,3 +249,26 @@ def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, 
         bench.main([*options, "--out", str(tmp_path / "b"), "--check"])
     assert stopped.value.code == 2 and message in capsys.readouterr().err
     assert bench.main(["--out", str(tmp_path / "b"), "--check"]) == 0 and not (tmp_path / "b").exists()
+
+
+@pytest.mark.slow
+def test_both_implementations_step_the_tasks_physics_as_c_mujoco_does():
+    import bench
+
+    model, n_frames = bench.env_model("ant")
+    assert (model.opt.iterations, model.opt.ls_iterations, n_frames) == (1, 4, 5)  # Brax's ant's own solver options
+    rows = bench.impls("hopper", [2], steps=2, agreement_steps=4)
+    assert [(r["impl"], r["batch"]) for r in rows] == [("jax", 2), ("warp", 2)]
+    for row in rows:  # within the step-for-step test's tolerance of C MuJoCo, re-synced every step
+        assert row["env_steps_per_s"] > 0 and row["worst_qpos_error"] < 1e-3 and row["worst_qvel_error"] < 1e-3, row
+
+
+def test_the_impls_part_without_warp_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    import bench
+    from mujoco.mjx import warp as mjx_warp
+
+    monkeypatch.setattr(mjx_warp, "WARP_INSTALLED", False)
+    with pytest.raises(SystemExit) as stopped:
+        bench.main(["--parts", "impls", "--out", str(tmp_path / "b")])
+    assert stopped.value.code == 2
+    assert 'needs warp-lang: pip install "mujoco-mjx[warp]"' in capsys.readouterr().err
