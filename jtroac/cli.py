@@ -233,7 +233,11 @@ def out_dir(args: Args) -> str:
 def callbacks(args: Args, run_dir: str, log, total_steps: int) -> list:
     """The host loop's callbacks the options ask for: the console's progress (a live display on a
     terminal, else lines through `log`), and with --tensorboard the TensorBoard log of run_dir."""
+    import jax
+
     from jtroac.progress import for_output
     from jtroac.tensorboard import TensorBoardLog
 
-    return [for_output(total_steps, log)] + ([TensorBoardLog(run_dir)] if args.tensorboard else [])
+    # the first host alone writes the run directory, and so its events
+    tensorboard = args.tensorboard and jax.process_index() == 0
+    return [for_output(total_steps, log)] + ([TensorBoardLog(run_dir)] if tensorboard else [])

@@ -78,6 +78,21 @@ class PlaygroundTask(Env):
         return self.playground_env.mjx_model
 
     @property
+    def mj_model(self):
+        """The C MuJoCo model (jtroac.render draws its frames from it)."""
+        return self.playground_env.mj_model
+
+    @property
+    def dt(self) -> float:
+        """Simulated seconds per env step."""
+        return float(self.playground_env.dt)
+
+    @staticmethod
+    def mjx_data(pipeline_state):
+        """The MJX data of a state's physics, which Brax's tasks keep as the pipeline state itself."""
+        return pipeline_state.data
+
+    @property
     def observation_size(self) -> int:
         return jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs.shape[-1]
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib.util
 import os
 import sys
 from typing import NamedTuple, Optional
@@ -70,6 +71,10 @@ def write_policy(run_dir: str, out: str, format: str = "onnx", agent: str | None
     from jtroac.rundir import config_of, read_config
 
     check(format in FORMATS, f"--format must be one of {', '.join(FORMATS)}, got {format!r}")
+    # an optional extra: it pins orbax-checkpoint below what jtroac needs otherwise. Looked for
+    # before the policy loads.
+    check(format != "onnx" or importlib.util.find_spec("jax2onnx") is not None,
+          '--format onnx needs jax2onnx: pip install "jtroac[export]"')
     check_out(out)
     # The agent is checked against config.json before the checkpoint is read: a wrong name
     # should not wait for the policies to load.
@@ -98,10 +103,7 @@ def agent_index(names: list[str], agent: str | None, run_dir: str) -> int:
 
 
 def to_onnx_bytes(act, observation_size: int) -> bytes:
-    try:
-        from jax2onnx import to_onnx
-    except ImportError:  # an optional extra: it pins orbax-checkpoint below what jtroac needs otherwise
-        raise ConfigError('--format onnx needs jax2onnx: pip install "jtroac[export]"') from None
+    from jax2onnx import to_onnx
 
     # A string dimension is symbolic in jax2onnx: the model takes any batch size.
     model = to_onnx(act, [(BATCH, observation_size)], model_name="jtroac_policy",

@@ -65,8 +65,13 @@ class HParams:
         for field, value in fields.items():
             check_value(field, value)
         hp = cls().replace(**{**fields, **DEFINING[algo]})
-        check(hp.delta_min <= hp.delta_max, f"--delta-min ({hp.delta_min:g}) must not exceed --delta-max ({hp.delta_max:g})")
-        check(hp.rho_low < hp.rho_high, f"--rho-low ({hp.rho_low:g}) must be below --rho-high ({hp.rho_high:g})")
+        if hp.adaptive_delta:  # the rule's own options, which a fixed delta ignores
+            check(hp.delta_min <= hp.delta_max,
+                  f"--delta-min ({hp.delta_min:g}) must not exceed --delta-max ({hp.delta_max:g})")
+            check(hp.rho_low < hp.rho_high, f"--rho-low ({hp.rho_low:g}) must be below --rho-high ({hp.rho_high:g})")
+            check(hp.delta_min <= hp.delta <= hp.delta_max,
+                  f"--delta ({hp.delta:g}) must lie in [--delta-min, --delta-max] = [{hp.delta_min:g}, "
+                  f"{hp.delta_max:g}] with --delta-rule adaptive: it is where the adaptive delta starts")
         return hp
 
     def as_dict(self) -> dict:

@@ -203,19 +203,19 @@ def train_agents(
     SIGTERM stop it after the epoch in progress, with a checkpoint (StopRequests), raising
     Interrupted. `compiler_options`: see program.compile_epoch.
     """
-    check_options(checkpoint_every, time_limit_s, checkpoint_buffer)
-    agents = list(agents)
+    callbacks = [ProgressLine(log)] if callbacks is None else list(callbacks)
     with contextlib.ExitStack() as scope:
+        for callback in callbacks:  # one that holds files or a display lets go of them however the run ends
+            if hasattr(callback, "close"):
+                scope.callback(callback.close)
+        check_options(checkpoint_every, time_limit_s, checkpoint_buffer)
+        agents = list(agents)
         # Several hosts share one run directory: the first alone owns and writes its files
         # (orbax's checkpoints take every process, each saving its own shards).
         if run_dir is not None and jax.process_index() == 0:
             scope.enter_context(owned(run_dir, "--resume" if resume else "--out"))
         stop = scope.enter_context(StopRequests())
         started = time.perf_counter()
-        callbacks = [ProgressLine(log)] if callbacks is None else list(callbacks)
-        for callback in callbacks:  # one that holds files or a display lets go of them however the run ends
-            if hasattr(callback, "close"):
-                scope.callback(callback.close)
         keeps_checkpoints = run_dir is not None and bool(checkpoint_every or resume or time_limit_s)
         mngr = checkpoint.manager(checkpoint_dir(run_dir)) if keeps_checkpoints else None
         start_epoch = checkpoint.latest(mngr) if resume else None

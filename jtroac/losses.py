@@ -7,11 +7,12 @@ import jax
 import jax.numpy as jnp
 
 
-def critic_target(reward, terminated, next_q_lb, next_log_prob, temperature, gamma, reward_scale):
-    """r + gamma (1 - terminated) (Q_LB_target(s', a') - temperature log pi(a'|s')), a' ~ pi(s').
+def critic_target(reward, terminated, next_q, next_log_prob, temperature, gamma, reward_scale):
+    """r + gamma (1 - terminated) (next_q - temperature log pi(a'|s')), a' ~ pi(s'): next_q the
+    target ensemble's Q_LB(s', a') [B, 1] for all critics, or each one's own target Q [B, N].
     Bootstrapped through a time limit; only a true termination stops it."""
     not_terminal = 1.0 - terminated.astype(jnp.float32)
-    soft_value = next_q_lb - temperature * next_log_prob
+    soft_value = next_q - temperature * next_log_prob
     return reward_scale * reward + gamma * not_terminal * soft_value
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes.util
 import dataclasses
+import importlib.util
 import math
 import os
 import sys
@@ -22,7 +23,7 @@ from typing import NamedTuple, Optional
 
 import tyro
 
-from jtroac.config import INT32_LIMIT, MJX_ENVS, ConfigError, check
+from jtroac.config import DMC_PREFIX, INT32_LIMIT, MJX_ENVS, ConfigError, check
 
 FORMATS = (".mp4", ".gif")
 MAX_SIDE = 8192  # pixels: beyond what offscreen OpenGL buffers commonly allow
@@ -82,6 +83,8 @@ def render_policy(run_dir: str, out: str, agent: str | None = None, episodes: in
     max_steps = config.episode_length if max_steps is None else max_steps
 
     model = mj_model_of(env)
+    # a DMC task carries its MJX data inside Playground's state; the others' state is the data
+    mjx_data = getattr(env, "mjx_data", lambda pipeline_state: pipeline_state)
     # Seconds of simulated time per env step, timestep * frame skip, in float64: Brax's env.dt is
     # float32, and 1 / its 0.008 asks ffmpeg for 124.99999 frames per second.
     frame_skip = round(float(env.dt) / model.opt.timestep)
@@ -94,7 +97,7 @@ def render_policy(run_dir: str, out: str, agent: str | None = None, episodes: in
             label = f"{name}  episode {episode + 1}/{episodes}" if episodes > 1 else name
             while True:
                 if steps % stride == 0:
-                    video.append(draw(state.pipeline_state, f"{label}  step {steps}  return {total:.2f}"))
+                    video.append(draw(mjx_data(state.pipeline_state), f"{label}  step {steps}  return {total:.2f}"))
                     frames += 1
                 if steps >= max_steps or float(state.done) > 0:
                     break
@@ -108,6 +111,10 @@ def check_options(out, episodes, seed, width, height, max_steps):
     """The options that need no run, checked before anything is read or compiled."""
     suffix = os.path.splitext(out)[1].lower()
     check(suffix in FORMATS, f"--out must name a {' or '.join(FORMATS)} file, got {out!r}")
+    # the render extra's packages, looked for before the policy loads and compiles
+    needed = ("imageio", "PIL") + (("imageio_ffmpeg",) if suffix == ".mp4" else ())
+    missing = [name for name in needed if importlib.util.find_spec(name) is None]
+    check(not missing, f"--out {out} needs {', '.join(missing)}: pip install \"jtroac[render]\"")
     directory = os.path.dirname(os.path.abspath(out))
     check(os.path.isdir(directory), f"--out {out}: the directory {directory} does not exist")
     check(not os.path.isdir(out), f"--out {out} is a directory")
@@ -128,8 +135,8 @@ def chosen_agent(run_dir: str, agent: str | None) -> tuple[str, int]:
 
     saved = read_config(run_dir, option="RUN_DIR")
     env = saved["config"].get("env")
-    check(env in MJX_ENVS, f"RUN_DIR {run_dir} trained on {env}, which has no MuJoCo model to render; "
-          f"the envs that render: {', '.join(MJX_ENVS)}")
+    check(env in MJX_ENVS or env.startswith(DMC_PREFIX), f"RUN_DIR {run_dir} trained on {env}, which has no "
+          f"MuJoCo model to render; the envs that render: {', '.join(MJX_ENVS)} and the {DMC_PREFIX}TASK tasks")
     names = [a["name"] for a in saved["agents"]]
     if agent is None:
         check(len(names) == 1, f"--agent is needed: {run_dir} has {len(names)} agents: {', '.join(names)}")

@@ -211,8 +211,8 @@ class RunWriter:
         path = os.path.join(self.out, HISTOGRAMS)
         if os.path.exists(path):
             saved = np.load(path)
-            for name in PER_EPOCH_ARRAYS:
-                self.arrays[name] = list(saved[name][:epochs])
+            for name in PER_EPOCH_ARRAYS:  # a run of an earlier version may lack a newer array
+                self.arrays[name] = list(saved[name][:epochs]) if name in saved.files else []
 
     def write_epoch(self, rows: list[dict], summaries: dict):
         """Adds one epoch's rows (see `epoch_rows`), then rewrites metrics.csv and the histograms."""
@@ -451,7 +451,7 @@ def config_option(field: str) -> str:
 def check_resumable(run_dir: str, config: Config, agents):
     """Stops with the differing options when the run in run_dir was not made with this config."""
     from jtroac.hparams import HParams, option
-    from jtroac.sweep import GRID, IGNORED
+    from jtroac.sweep import GRID, ignored_options, value_text
 
     saved = read_config(run_dir)
     # as a Config: a field newer than the run takes its default, which is what the run did
@@ -469,13 +469,14 @@ def check_resumable(run_dir: str, config: Config, agents):
     if list(old_agents) != list(new_agents):
         differences.append(f"agents {list(old_agents)} -> {list(new_agents)}")
     else:
-        for agent in agents:  # the fields its algorithm ignores may change: they change nothing
-            ignored = {field for name in IGNORED[agent.algo] for field in GRID[name]}
+        for agent in agents:  # the fields an agent ignores may change: they change nothing
+            ignored = {field for name in ignored_options(agent.algo, agent.hparams) for field in GRID[name]}
             # a field newer than the run takes its default, which is what the run did
             old = {**HParams().as_dict(), **old_agents[agent.name]}
             for key, value in new_agents[agent.name].items():
                 if key not in ignored and not math.isclose(old[key], value, rel_tol=1e-6):
-                    differences.append(f"{agent.name} {option(key)} {old[key]:g} -> {value:g}")
+                    differences.append(f"{agent.name} {option(key)} {value_text(key, old[key])} -> "
+                                       f"{value_text(key, value)}")
     if differences:  # once each: --lr sets three fields
         raise RunDirError(f"--resume {run_dir}: the config differs from the run's: "
                           f"{'; '.join(dict.fromkeys(differences))}")

@@ -84,12 +84,27 @@ def make_agents(algos=("troac",), seeds: int = 1, seed: int = 0, **grid) -> list
             fields = {field: CHOICES[name][v] if name in CHOICES else v for name, v in point.items()
                       for field in GRID[name]}
             hp = HParams.create(algo, **fields)
-            ignored = IGNORED[algo] | (set() if bool(hp.adaptive_delta) else TRUST_REGION)
+            ignored = ignored_options(algo, hp)
             label = "".join(_label(name, point[name]) for name in varied if name not in ignored)
             for i in range(seeds):
                 name = f"{algo}{label}-seed{seed + i}"
                 result.setdefault(name, Agent(name, algo, seed + i, hp))
     return list(result.values())
+
+
+def ignored_options(algo: str, hp: HParams) -> set[str]:
+    """The grid options that change nothing for an agent: its algorithm's, and the adaptive
+    delta's own where its delta is fixed."""
+    return IGNORED[algo] | (set() if bool(hp.adaptive_delta) else TRUST_REGION)
+
+
+# CHOICES backwards: the word each field's value stands for.
+WORDS = {field: {v: word for word, v in CHOICES[name].items()} for name in CHOICES for field in GRID[name]}
+
+
+def value_text(field: str, value) -> str:
+    """A field's value as the command line gives it: a number, or the word of a choice."""
+    return WORDS[field][bool(value)] if field in WORDS else f"{value:g}"
 
 
 def _label(name: str, value) -> str:

@@ -9,7 +9,8 @@ Tags:
 - `timing/COLUMN`: the epoch's timing columns (the same for every agent of the program);
 - `actions/dimD`: the epoch's histogram of exploration actions of dimension D, over 41 equal
   bins of [-1, 1];
-- `line_search/j`: TROAC's accepted backtracking step j, one bin per j (the last: fallback);
+- `line_search/j`: TROAC's accepted backtracking step j, one bin per j, K + 1 (of the agent's own
+  K) its fallback;
 - `trust_region/rho`: OAC's and TROAC's ratio of actual to predicted UCB improvement
   (jtroac.trust_region), over histograms.npz's rho bins, the outer two drawn one bin wide.
 
@@ -64,7 +65,7 @@ class TensorBoardLog:
         self.writers = None
 
     def _open(self, agents, first_step: int):
-        from tensorboardX import SummaryWriter  # installed with brax
+        from tensorboardX import SummaryWriter
 
         self.writers = [SummaryWriter(os.path.join(self.root, agent.name), purge_step=first_step, flush_secs=30)
                         for agent in agents]

@@ -51,6 +51,7 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(f"{len(agents)} agent(s) on {args.env}, {args.steps} steps each, writing {out}", flush=True)
+
     def log(line):
         print(line, flush=True)
 
@@ -81,10 +82,6 @@ def main(argv=None) -> int:
     except (loop.Diverged, loop.WriteFailed) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    finally:  # the loop closes them too; here also where it stopped before taking them
-        for callback in callbacks:
-            if hasattr(callback, "close"):
-                callback.close()
     finished = not rows or rows[-1]["epoch"] + 1 == config.num_epochs
     import jax
 

@@ -169,6 +169,14 @@ def test_resume_names_a_changed_lr_once(small_run, capsys):
     assert err.count("troac-seed0 --lr 0.0003 -> 0.001") == 1 and err.count("sac-seed0 --lr") == 1
 
 
+def test_resume_names_changed_choices_by_their_words_and_ignores_a_fixed_deltas_rule_options(small_run, capsys):
+    assert main(["--resume", str(small_run), "--targets", "independent", "--delta-min", "0.5", "--critics", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--critics 2 -> 3" in err
+    assert "troac-seed0 --targets shared -> independent" in err and "sac-seed0 --targets shared -> independent" in err
+    assert "--delta-min" not in err  # the run's delta is fixed: the adaptive rule's floor changes nothing
+
+
 def test_resume_may_not_cut_the_step_budget(small_run, capsys):
     assert main(["--resume", str(small_run), "--steps", "200"]) == 2
     err = capsys.readouterr().err.strip()

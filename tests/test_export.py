@@ -1,6 +1,7 @@
 """python -m jtroac.export: the ONNX model and the jax.export artefact compute the run's
 deterministic policy, normalisation included, for the agent asked for; bad input is one line."""
 
+import importlib.util
 import os
 import shutil
 import subprocess
@@ -167,7 +168,8 @@ def test_bad_input_is_one_line_and_exit_code_2(single_run, normalized_pair, tmp_
 
 
 def test_onnx_without_its_extra_says_how_to_install_it(single_run, tmp_path, capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "jax2onnx", None)  # as if not installed: importing it fails
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "jax2onnx" else real(name, *a))
     out = str(tmp_path / "p.onnx")
     assert errors_of([single_run, "--out", out], capsys) == (
         'error: --format onnx needs jax2onnx: pip install "jtroac[export]"\n')

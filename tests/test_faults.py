@@ -24,14 +24,15 @@ FAULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "faults.py")
 RUN = ["--algo", "sac", "troac", "--env", "pendulum", "--steps", "1200", "--epoch-steps", "200", "--warmup", "100",
        "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "20", "--eval-episodes", "2",
        "--checkpoint-every", "1"]
-# File operations Python makes in each of the 6 saves (`python tests/faults.py count ...`): the
-# first two saves write, the later ones also remove the checkpoint that fell out of the latest two.
-OPERATIONS = {1: 37, 2: 37, 3: 76, 4: 84, 5: 81, 6: 86}
+# Faults in a save strike at a share of its file operations, a number that depends on the
+# orbax-checkpoint installed (0.11 and 0.12 make different ones): each is counted once per
+# module (`python tests/faults.py count ...`), and the share resolved against it.
 
 
 def fault_points(seed: int = 2026, n: int = 12) -> list[str]:
-    """Seeded fault points: SIGKILL or SIGINT at a file operation of a save (a third of them in
-    the first save, where an interrupted run has no checkpoint yet), or while an epoch trains."""
+    """Seeded fault points: SIGKILL or SIGINT at a file operation of a save, as a share of its
+    operations (a third of them in the first save, where an interrupted run has no checkpoint
+    yet), or while an epoch trains."""
     rng = random.Random(seed)
     points = []
     while len(points) < n:
@@ -40,10 +41,31 @@ def fault_points(seed: int = 2026, n: int = 12) -> list[str]:
             point = f"epoch:{rng.randint(1, 6)}:{sig}"
         else:
             save = 1 if i % 3 == 0 else rng.randint(2, 6)
-            point = f"save:{save}:{rng.randint(1, OPERATIONS[save])}:{sig}"
+            point = f"save:{save}:{rng.randint(1, 100) / 100:.2f}:{sig}"
         if point not in points:
             points.append(point)
     return points
+
+
+@pytest.fixture(scope="module")
+def operations(tmp_path_factory):
+    """{save: its file operations} of RUN's six saves, as this machine's orbax makes them."""
+    out = tmp_path_factory.mktemp("count") / "run"
+    counted = subprocess.run([sys.executable, FAULTS, "count", *RUN, "--out", str(out)], capture_output=True, text=True,
+                             timeout=300)
+    assert counted.returncode == 0, counted.stdout + counted.stderr
+    found = {int(m[0]): int(m[1]) for m in re.findall(r"save (\d+): (\d+) operations", counted.stderr)}
+    assert sorted(found) == [1, 2, 3, 4, 5, 6], counted.stderr
+    return found
+
+
+def resolved(fault: str, operations: dict) -> str:
+    """save:M:SHARE:SIG as save:M:K:SIG, K the operation at that share of save M's; epoch faults as they are."""
+    kind, *where = fault.split(":")
+    if kind != "save":
+        return fault
+    save, share, sig = int(where[0]), float(where[1]), where[2]
+    return f"save:{save}:{max(1, round(share * operations[save]))}:{sig}"
 
 
 def run(args, timeout=300, fault=None, **kwargs):
@@ -68,9 +90,9 @@ def same_run(a, b):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("fault", fault_points())
-def test_an_interrupted_run_resumes_to_the_run_never_interrupted(fault, reference, tmp_path):
+def test_an_interrupted_run_resumes_to_the_run_never_interrupted(fault, reference, operations, tmp_path):
     out = tmp_path / "run"
-    first = run([*RUN, "--out", str(out)], fault=fault)
+    first = run([*RUN, "--out", str(out)], fault=resolved(fault, operations))
     last_epoch = fault.split(":")[1] == "6"  # Ctrl-C in the last epoch or save: the run is done when it stops
     expected = {"kill": [-9], "int": [0] if last_epoch else [130]}[fault.rsplit(":", 1)[1]]
     assert first.returncode in expected, first.stdout + first.stderr

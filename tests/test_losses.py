@@ -12,7 +12,7 @@ class LossesTest(chex.TestCase):
     @chex.variants(with_jit=True, without_jit=True)
     def test_critic_target_bootstraps_unless_terminated(self):
         target = self.variant(losses.critic_target)(
-            reward=jnp.array([1.0, 2.0]), terminated=jnp.array([False, True]), next_q_lb=jnp.array([10.0, 10.0]),
+            reward=jnp.array([1.0, 2.0]), terminated=jnp.array([False, True]), next_q=jnp.array([10.0, 10.0]),
             next_log_prob=jnp.array([-1.0, -1.0]), temperature=0.5, gamma=0.9, reward_scale=2.0)
         # 2 * 1 + 0.9 * (10 - 0.5 * -1) = 11.45; the terminated one keeps its scaled reward only
         chex.assert_trees_all_close(target, jnp.array([11.45, 4.0]), rtol=1e-6)
@@ -20,9 +20,12 @@ class LossesTest(chex.TestCase):
     @chex.variants(with_jit=True, without_jit=True)
     def test_critic_loss_sums_one_mean_squared_error_per_critic(self):
         q = jnp.array([[1.0, 2.0], [3.0, 5.0]])
-        target = jnp.array([2.0, 3.0])
+        target = jnp.array([[2.0], [3.0]])  # one target for both critics
         # critic 1: ((1-2)^2 + 0) / 2 = 0.5; critic 2: (0 + (5-3)^2) / 2 = 2
         chex.assert_trees_all_close(self.variant(losses.critic_loss)(q, target), 2.5, rtol=1e-6)
+        # each its own: critic 1 to [1, 3] (0), critic 2 to [2, 4]: (0 + 1) / 2
+        own = jnp.array([[1.0, 2.0], [3.0, 4.0]])
+        chex.assert_trees_all_close(self.variant(losses.critic_loss)(q, own), 0.5, rtol=1e-6)
 
     @chex.variants(with_jit=True, without_jit=True)
     def test_actor_loss_is_temperature_times_log_prob_minus_q(self):

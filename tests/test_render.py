@@ -82,6 +82,28 @@ def test_an_untrained_mjx_hopper_renders_to_an_mp4_of_every_step(hopper_run, tmp
     assert not (tmp_path / "hopper.partial.mp4").exists()
 
 
+@pytest.mark.slow
+def test_a_deepmind_control_task_renders_from_its_playground_model(tmp_path):
+    from jtroac.render import render_policy
+
+    run = untrained_run(tmp_path / "cartpole", "dmc:CartpoleBalance")
+    result = render_policy(str(run), str(tmp_path / "cartpole.gif"), max_steps=10, width=64, height=48)
+    frames = frames_of(tmp_path / "cartpole.gif")
+    # a GIF frame per 2 steps of 10 ms (its shortest whole centiseconds of at least 20 ms), the start included
+    assert result.frames == len(frames) == 6 and frames[0].shape[:2] == (48, 64)
+    assert frames[0].std() > 10
+
+
+def test_missing_video_packages_are_named_before_the_policy_loads(hopper_run, tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "imageio_ffmpeg" else real(name, *a))
+    out = tmp_path / "x.mp4"
+    assert error_of(capsys, hopper_run, "--out", out, "--agent", "sac-seed0") == (
+        f'error: --out {out} needs imageio_ffmpeg: pip install "jtroac[render]"')
+
+
 def test_a_gif_keeps_every_few_steps_at_whole_centiseconds(tmp_path):
     from PIL import Image
 
@@ -148,7 +170,7 @@ def test_a_pendulum_run_is_refused_naming_the_envs_that_render(tmp_path, capsys)
     run = untrained_run(tmp_path / "pendulum", "pendulum")
     assert error_of(capsys, run, "--out", tmp_path / "p.mp4") == (
         f"error: RUN_DIR {run} trained on pendulum, which has no MuJoCo model to render; the envs that render: "
-        f"{', '.join(MJX_ENVS)}")
+        f"{', '.join(MJX_ENVS)} and the dmc:TASK tasks")
     assert "hopper" in MJX_ENVS and "Hopper-v5" in MJX_ENVS
 
 

@@ -62,6 +62,11 @@ def test_several_envs_move_delta_by_the_geometric_mean_of_their_factors():
     # one grows (x2), one shrinks (x1/4), one stays: (2 * 1/4 * 1) ** (1/3)
     both = search([0, 0, 0], [0.9, 0.1, 0.5], [1.0, 1.0, 1.0])
     assert float(step(jnp.float32(4.0), both, ADAPTIVE)) == pytest.approx(4.0 * 0.5 ** (1 / 3), rel=1e-6)
+    # a state with no prediction is left out, not counted as one that stays: (2 * 1/4) ** (1/2)
+    unpredicted = search([0, 0, 0], [0.9, 0.1, 0.3], [1.0, 1.0, 0.0])
+    assert float(step(jnp.float32(4.0), unpredicted, ADAPTIVE)) == pytest.approx(4.0 * 0.5 ** 0.5, rel=1e-6)
+    nothing = search([0, 0], [0.3, 0.2], [0.0, 0.0])  # no state tells anything: delta stays
+    assert float(step(jnp.float32(4.0), nothing, ADAPTIVE)) == pytest.approx(4.0)
 
 
 def test_a_fixed_delta_and_other_thresholds_and_factors():
@@ -83,8 +88,13 @@ def test_bad_trust_region_options_are_one_line():
         ({"delta_grow": 1.0}, "--delta-grow must be a finite number > 1, got 1"),
         ({"delta_shrink": 1.5}, "--delta-shrink must be in (0, 1), got 1.5"),
         ({"delta_min": 0.0}, "--delta-min must be a finite number > 0 (the adaptive delta's floor), got 0"),
+        ({"delta": 0.0}, "--delta (0) must lie in [--delta-min, --delta-max] = [0.01, 100] with --delta-rule "
+                         "adaptive: it is where the adaptive delta starts"),
+        ({"delta": 500.0}, "--delta (500) must lie in [--delta-min, --delta-max] = [0.01, 100]"),
     ]:
         with pytest.raises(ConfigError) as error:
             HParams.create("troac", adaptive_delta=True, **fields)
-        assert str(error.value) == message
+        assert str(error.value).startswith(message)
+    # a fixed delta ignores the rule's options, so does not check them
+    assert HParams.create("oac", delta_min=5.0, delta_max=1.0, rho_low=0.9, rho_high=0.1).delta_min == 5.0
     assert math.isclose(HParams.create("sac", adaptive_delta=True).adaptive_delta, False)  # SAC has no delta to adapt
