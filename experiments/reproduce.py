@@ -134,9 +134,9 @@ def summary_table(run_dir: str) -> str:
     seeds = metrics["seed"].nunique()
 
     def cell(scores, digits):
+        e = st.iqm_estimate(scores)
         if len(scores) < 2:
-            return f"{scores[0]:.{digits}f} (one seed)"
-        e = st.iqm_interval(scores)
+            return f"{e.point:.{digits}f} (one seed)"
         return f"{e.point:.{digits}f} [{e.low:.{digits}f}, {e.high:.{digits}f}]"
 
     for group in final:

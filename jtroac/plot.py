@@ -119,12 +119,9 @@ def plot_intervals(envs: dict[str, list[Run]], out: str) -> str:
             scores = scores_of(metrics)
             style = styles(scores)
             for y, (group, values) in enumerate(scores.items()):
-                if len(values) > 1:
-                    e = statistics.iqm_interval(values)
-                    ax.errorbar(e.point, y, xerr=[[e.point - e.low], [e.high - e.point]], fmt="o", capsize=4,
-                                color=style[group]["color"])
-                else:
-                    ax.plot(values[0], y, "o", color=style[group]["color"])
+                e = statistics.iqm_estimate(values)  # one seed: its point alone, no bar
+                ax.errorbar(e.point, y, xerr=[[e.point - e.low], [e.high - e.point]], fmt="o", capsize=4,
+                            color=style[group]["color"])
             ax.set_yticks(range(len(scores)), list(scores))
             ax.set_ylim(-0.7, len(scores) - 0.3)
             ax.set_title(f"{env}: {measure}", fontsize=10)
@@ -165,8 +162,7 @@ def plot_sweep(env: str, runs: list[Run], out: str) -> str | None:
         scores = scores_of(metrics)
         for algo in dict.fromkeys(a for a, _ in points.values()):
             groups = sorted((v, g) for g, (a, v) in points.items() if a == algo)
-            estimates = [statistics.iqm_interval(scores[g]) if len(scores[g]) > 1 else
-                         statistics.Estimate(*[scores[g][0]] * 3) for _, g in groups]
+            estimates = [statistics.iqm_estimate(scores[g]) for _, g in groups]
             values = [v for v, _ in groups]
             mid = np.array([e.point for e in estimates])
             err = [mid - [e.low for e in estimates], [e.high for e in estimates] - mid]

@@ -55,6 +55,15 @@ def iqm_interval(scores, reps: int = REPS, seed: int = 0) -> Estimate:
     return _bootstrap(tasks, pooled_iqm, reps, seed)
 
 
+def iqm_estimate(scores, reps: int = REPS, seed: int = 0) -> Estimate:
+    """iqm_interval, or for one seed's score the score alone (point, low and high alike): one
+    seed has no interval."""
+    scores = np.asarray(scores, np.float64)
+    if len(scores) < 2:
+        return Estimate(*[float(scores.ravel()[0])] * 3)
+    return iqm_interval(scores, reps, seed)
+
+
 def probability_of_improvement(x, y, reps: int = REPS, seed: int = 0) -> Estimate:
     """P(X > Y) + P(X = Y) / 2 over pairs of seeds, averaged over tasks ([seeds] or [seeds,
     tasks] each, the same tasks), and its 95 % interval from resampling X's and Y's seeds

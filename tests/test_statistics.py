@@ -71,3 +71,8 @@ def test_each_seed_scores_once_from_the_metrics():
     np.testing.assert_allclose(st.areas_under_curve(metrics)["sac"], [20.0, 40.0])
     # weighted by exploration steps: seed 0 (0.2 + 0.6) / 2, seed 1 (3 * 0.4 + 0.8) / 4
     np.testing.assert_allclose(st.training_means(metrics, "boundary_fraction")["sac"], [0.4, 0.5])
+
+
+def test_one_seed_is_its_own_estimate_without_an_interval():
+    assert st.iqm_estimate([3.5]) == st.Estimate(3.5, 3.5, 3.5)
+    assert st.iqm_estimate([1.0, 2.0, 3.0, 4.0]) == st.iqm_interval([1.0, 2.0, 3.0, 4.0])
