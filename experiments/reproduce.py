@@ -76,6 +76,7 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     """Trains (or resumes) one environment; True when it has finished all its epochs."""
     done, with_buffers = jtroac.rundir.progress(os.path.join(args.out, env))
     run_dir, parsed, config, agents = parse_env(env, args, done)
+    check_baseline(args, env, agents)
     if done:  # a finished run counts only if it is the run asked for
         jtroac.rundir.check_resumable(run_dir, config, agents)
     if done >= config.num_epochs:
@@ -110,19 +111,64 @@ def run_device(run_dir: str) -> str:
     return f"{device}, {saved['date']}" if "date" in saved else device
 
 
-def summary_table(run_dir: str) -> str:
+# What the comparison with a baseline reads, and which way is better: a higher return (final,
+# and over training), a lower boundary fraction and discontinuity cost (the paper's premise),
+# and an ensemble whose spread follows its TD error more closely.
+COMPARED = (("final return", "higher"), ("area under the curve", "higher"), ("boundary fraction", "lower"),
+            ("discontinuity cost", "lower"), ("TD calibration", "higher"))
+WORDS = {"reproduced": "better", "refuted": "worse", "undecided": "undecided"}
+
+
+def measures(metrics) -> dict:
+    """{measure of COMPARED: {group: one score per seed}}, those the run's metrics hold."""
+    from jtroac import statistics as st
+
+    out = {"final return": st.final_returns(metrics), "area under the curve": st.areas_under_curve(metrics),
+           "boundary fraction": st.training_means(metrics, "boundary_fraction"),
+           "discontinuity cost": st.training_means(metrics, "discontinuity_cost")}
+    if "td_calibration" in metrics and metrics["td_calibration"].notna().any():  # runs of earlier versions lack it
+        out["TD calibration"] = {group: rows.groupby("seed")["td_calibration"].mean().to_numpy()
+                                 for group, rows in metrics.groupby("group", sort=False)}
+    return out
+
+
+def comparison_table(metrics, baseline: str) -> str:
+    """Every other group against `baseline`, measure by measure: the probability that a seed of
+    the group does better than a seed of the baseline, its 95 % interval, and one of better,
+    worse or undecided."""
+    from jtroac import statistics as st
+
+    scores = measures(metrics)
+    groups = [g for g in scores["final return"] if g != baseline]
+    lines = [f"Against {baseline}: P(a seed of the group does better than one of {baseline}) [95 % interval]:", "",
+             "| group | " + " | ".join(f"{name} ({way})" for name, way in COMPARED if name in scores) + " |",
+             "|---|" + "---|" * sum(name in scores for name, _ in COMPARED)]
+    for group in groups:
+        cells = []
+        for name, way in COMPARED:
+            if name not in scores:
+                continue
+            x, y = scores[name][group], scores[name][baseline]
+            e = st.probability_of_improvement(x, y) if way == "higher" else st.probability_of_improvement(y, x)
+            cells.append(f"{e.point:.2f} [{e.low:.2f}, {e.high:.2f}] {WORDS[st.verdict(e)]}")
+        lines.append(f"| {group} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def summary_table(run_dir: str, baseline: str | None = None) -> str:
     """Per algorithm: the interquartile mean over seeds, with its 95 % bootstrap interval, of the
     final evaluation return, of the area under the return curve, and over the whole of training
     of the boundary fraction and the discontinuity cost; TROAC's fallback rate; wall-clock time.
-    Then TROAC's probability of improvement over OAC and over SAC, and the verdict it gives."""
+    Then TROAC's probability of improvement over OAC and over SAC, and the verdict it gives; with
+    `baseline`, every other group against it (comparison_table)."""
     from jtroac import statistics as st
 
     metrics = jtroac.read_metrics(run_dir)
     device = run_device(run_dir)
     wall = metrics.groupby("epoch")["epoch_seconds"].first().sum() + metrics["compile_seconds"].iloc[-1]
-    final, area = st.final_returns(metrics), st.areas_under_curve(metrics)
-    boundary = st.training_means(metrics, "boundary_fraction")
-    cost = st.training_means(metrics, "discontinuity_cost")
+    scores = measures(metrics)
+    final, area = scores["final return"], scores["area under the curve"]
+    boundary, cost = scores["boundary fraction"], scores["discontinuity cost"]
     fallback = st.training_means(metrics, "fallback_fraction")
     lines = [
         "IQM over seeds [95 % bootstrap interval]:",
@@ -155,6 +201,8 @@ def summary_table(run_dir: str) -> str:
         for claim, name, x, y in claims:
             e = st.probability_of_improvement(x, y)
             lines.append(f"| {claim} | {name} | {e.point:.2f} [{e.low:.2f}, {e.high:.2f}] | {st.verdict(e)} |")
+    if baseline is not None:
+        lines += ["", comparison_table(metrics, baseline)]
     steps = int(metrics["env_steps"].max())
     lines.append("")
     lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min "
@@ -210,7 +258,7 @@ def write_results(args, envs: list[str]) -> str:
         "",
     ]
     for env, run_dir in zip(envs, run_dirs):
-        sections += [f"## {env}", "", summary_table(run_dir), "",
+        sections += [f"## {env}", "", summary_table(run_dir, args.baseline), "",
                      f"![returns](figures/returns.png) ![actions](figures/actions-{env}.png)", ""]
     jtroac.rundir.write_atomically(args.results, lambda f: f.write("\n".join(sections)))
     return args.results
@@ -250,11 +298,20 @@ def check_options(args, envs: list[str]):
                                  f"({', '.join(OWN_TRAINER_OPTIONS)}); use --algos, --envs and --out")
 
 
+def check_baseline(args, env: str, agents):
+    """--baseline names one of the run's agent groups, before any training."""
+    groups = list(dict.fromkeys(a.group for a in agents))
+    if args.baseline is not None and args.baseline not in groups:
+        raise jtroac.ConfigError(f"--baseline {args.baseline} is not an agent group of {env}'s run; its groups: "
+                                 f"{', '.join(groups)}")
+
+
 def check(args, envs: list[str]) -> int:
     """The options of every environment's run, validated as the trainer would, before any training."""
     for env in envs:
         try:
             _, _, config, agents = parse_env(env, args)
+            check_baseline(args, env, agents)
         except jtroac.ConfigError as error:
             print(f"error: {env}: {error}", file=sys.stderr)
             return 2
@@ -279,6 +336,9 @@ def parse_args(argv=None):
     parser.add_argument("--results", default="docs/results-tables.md",
                         help="the generated tables (markdown) to write; a file this script did not write is refused")
     parser.add_argument("--time-limit", type=float, default=None, help="seconds per invocation, then stop cleanly")
+    parser.add_argument("--baseline", default=None,
+                        help="an agent group (e.g. troac-shared-fixed) that every other group is compared with, "
+                             "better, worse or undecided, measure by measure")
     parser.add_argument("--check", action="store_true", help="validate every environment's options, train nothing")
     args, args.extra = parser.parse_known_args(argv)
     args.argv = argv

@@ -257,3 +257,32 @@ def test_reproduce_reports_a_diverged_run_in_one_line(tmp_path, monkeypatch, cap
     assert reproduce.main(one_seed(tmp_path)) == 1
     assert capsys.readouterr().err == ("error: pendulum: agent sac-seed0 produced a non-finite eval_return in epoch 2;"
                                        " stopping\n")
+
+
+def test_groups_compare_with_a_baseline_measure_by_measure():
+    rows = []
+    for group, final, boundary in (("troac-shared-fixed", 100.0, 0.5), ("troac-independent-fixed", 200.0, 0.5),
+                                   ("troac-shared-adaptive", 100.0, 0.1)):
+        for seed in range(5):
+            for epoch in range(2):
+                rows.append({"group": group, "seed": seed, "epoch": epoch, "env_steps": 100 * (epoch + 1),
+                             "eval_return": final + seed + epoch, "exploration_steps": 100,
+                             "boundary_fraction": boundary + 0.01 * seed, "discontinuity_cost": 1.0 + 0.01 * seed,
+                             "td_calibration": 0.1 * seed})
+    table = reproduce.comparison_table(pd.DataFrame(rows), "troac-shared-fixed")
+    lines = table.splitlines()
+    assert lines[2] == ("| group | final return (higher) | area under the curve (higher) | boundary fraction (lower) | "
+                        "discontinuity cost (lower) | TD calibration (higher) |")
+    independent, adaptive = lines[4], lines[5]
+    # every seed of the independent targets' group returns more: P = 1; boundary and cost the same seeds': P = 1/2
+    assert independent.startswith("| troac-independent-fixed | 1.00 [1.00, 1.00] better | 1.00 [1.00, 1.00] better | ")
+    assert "0.50 [" in independent and "undecided" in independent and "worse" not in independent
+    assert adaptive.split(" | ")[3].endswith("better")  # its boundary fraction is lower
+    assert "troac-shared-fixed |" not in table.split("\n", 2)[2]  # the baseline is not compared with itself
+
+
+def test_a_baseline_that_is_no_group_of_the_run_is_refused_before_training(tmp_path, capsys):
+    assert reproduce.main([*one_seed(tmp_path), "--baseline", "troac-independent", "--check"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "error: pendulum: --baseline troac-independent is not an agent group of pendulum's run; its groups: sac, oac, "
+        "troac")
