@@ -84,13 +84,15 @@ def test_an_untrained_mjx_hopper_renders_to_an_mp4_of_every_step(hopper_run, tmp
 
 @pytest.mark.slow
 def test_a_deepmind_control_task_renders_from_its_playground_model(tmp_path):
-    from jtroac.render import render_policy
-
-    run = untrained_run(tmp_path / "cartpole", "dmc:CartpoleBalance")
-    result = render_policy(str(run), str(tmp_path / "cartpole.gif"), max_steps=10, width=64, height=48)
-    frames = frames_of(tmp_path / "cartpole.gif")
+    run, out = untrained_run(tmp_path / "cartpole", "dmc:CartpoleBalance"), tmp_path / "cartpole.gif"
+    done = subprocess.run([sys.executable, "-m", "jtroac.render", str(run), "--out", str(out), "--max-steps", "10",
+                           "--width", "64", "--height", "48"], capture_output=True, text=True, env=without_mujoco_gl(),
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    frames = frames_of(out)
     # a GIF frame per 2 steps of 10 ms (its shortest whole centiseconds of at least 20 ms), the start included
-    assert result.frames == len(frames) == 6 and frames[0].shape[:2] == (48, 64)
+    assert len(frames) == 6 and frames[0].shape[:2] == (48, 64)
+    assert done.stdout.strip().splitlines()[-1].startswith(f"{out}: 6 frames, 1 episode(s), returns ")
     assert frames[0].std() > 10
 
 
