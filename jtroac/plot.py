@@ -11,7 +11,9 @@
 - actions-ENV.png: density of the exploration actions, one panel per action dimension,
   algorithms overlaid, pooled over seeds and training (Figures 1, 4, 6, 7);
 - discontinuity-ENV.png: mean discontinuity cost per epoch (Figure 5);
-- line-search-ENV.png: how often TROAC accepts each j, and its fallback rate over training.
+- line-search-ENV.png: how often TROAC accepts each j, and its fallback rate over training;
+- trust-region-ENV.png: OAC's and TROAC's delta over training (where it adapts), the distribution
+  of the trust region's ratio rho, and the critic ensemble's calibration against the TD error.
 Agents are grouped by their name without the seed, so grid points plot as their own curves.
 The figures go to RUN_DIR/figures/ unless --out names another folder (needed for several runs).
 """
@@ -247,6 +249,44 @@ def plot_line_search(env: str, runs: list[Run], out: str) -> str | None:
     return save(fig, out, f"line-search-{env}.png")
 
 
+def plot_trust_region(env: str, runs: list[Run], out: str) -> str | None:
+    """Where a run has OAC or TROAC agents and records them (runs of earlier versions do not): each
+    group's delta over training (mean over seeds), its distribution of the trust region's ratio
+    rho over training, and the critic ensemble's calibration against the TD error per epoch."""
+    runs = [r for r in runs if "rho_histogram" in r.histograms and "delta" in r.metrics]
+    optimistic = [r for r in runs if r.metrics["algo"].isin(("oac", "troac")).any()]
+    if not optimistic:
+        return None
+    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(16, 3.8))
+    rho_counts = defaultdict(lambda: 0)
+    for run in optimistic:
+        totals = run.histograms["rho_histogram"].sum(0)  # [agents, bins]
+        for agent, algo, total in zip(run.histograms["agents"], run.histograms["algos"], totals):
+            if algo != "sac":
+                rho_counts[group_of(str(agent))] = rho_counts[group_of(str(agent))] + total
+    deltas = {g: t for g, t in curves(optimistic, "delta").items() if g in rho_counts}
+    style = styles(curves(optimistic, "td_calibration"))
+    for group, table in deltas.items():
+        left.plot(table.index, table.mean(axis=1), label=group, **style[group])
+    left.set_yscale("log")
+    left.set_xlabel("environment steps")
+    left.set_ylabel("delta (KL bound) at the epoch's end")
+    left.legend()
+    edges = optimistic[0].histograms["rho_edges"]
+    labels = [f"<{edges[0]:g}"] + [f"{a:g}" for a in edges[:-1]] + [f">={edges[-1]:g}"]
+    for i, (group, total) in enumerate(rho_counts.items()):
+        width = 0.8 / len(rho_counts)
+        middle.bar(np.arange(len(total)) + i * width, total / max(total.sum(), 1), width=width, label=group,
+                   color=style[group]["color"])
+    middle.set_xticks(np.arange(len(labels)), labels, rotation=90, fontsize=7)
+    middle.set_xlabel("rho = actual / predicted UCB improvement (bins from their left edge)")
+    middle.set_ylabel("fraction of counted steps")
+    middle.legend()
+    band_plot(right, runs, "td_calibration", "corr(ensemble std, |TD error|)")
+    fig.suptitle(f"{env}: the KL bound, its trust-region ratio and the critics' calibration")
+    return save(fig, out, f"trust-region-{env}.png")
+
+
 def save(fig, out: str, name: str) -> str:
     os.makedirs(out, exist_ok=True)
     path = os.path.join(out, name)
@@ -265,7 +305,7 @@ def plot_runs(runs: list[Run], out: str) -> list[str]:
     paths = [plot_returns(envs, out), plot_intervals(envs, out)]
     for env, runs in envs.items():
         paths += [plot_actions(env, runs, out), plot_discontinuity(env, runs, out)]
-        paths += [plot_line_search(env, runs, out), plot_sweep(env, runs, out)]
+        paths += [plot_line_search(env, runs, out), plot_sweep(env, runs, out), plot_trust_region(env, runs, out)]
     return [p for p in paths if p]
 
 

@@ -41,7 +41,8 @@ def test_action_density_integrates_to_one_per_dimension(run_dir):
 def test_plot_writes_every_figure(run_dir, tmp_path, capsys):
     out = tmp_path / "figs"
     assert plot_main([str(run_dir), "--out", str(out)]) == 0
-    names = {"returns.png", "intervals.png", "actions-pendulum.png", "discontinuity-pendulum.png", "line-search-pendulum.png"}
+    names = {"returns.png", "intervals.png", "actions-pendulum.png", "discontinuity-pendulum.png", "line-search-pendulum.png",
+             "trust-region-pendulum.png"}
     assert set(os.listdir(out)) == names
     for name in names:
         with open(out / name, "rb") as f:
@@ -160,3 +161,11 @@ def test_plot_draws_a_sweep_against_its_option(tmp_path, capsys):
     capsys.readouterr()
     assert plot_main([str(out)]) == 0
     assert "sweep-pendulum.png" in os.listdir(out / "figures")
+
+
+def test_records_of_earlier_versions_draw_no_trust_region_figure(tmp_path):
+    from jtroac.plot import plot_all
+
+    # a run recorded before the ensembles and the adaptive delta: no rho histogram, no delta column
+    paths = plot_all([os.path.join(DOCS, "runs", "2026-12-15-h100-h200-reproduce", "hopper")], str(tmp_path))
+    assert paths and not any("trust-region" in p for p in paths)
