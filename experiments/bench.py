@@ -765,7 +765,7 @@ def main(argv=None):
                 else:
                     record(result, f"xla {label}", brax_run)
     if "learner" in parts:
-        for agents in (1, 15):
+        for agents in (1, 15, 30):  # one agent, the 3 x 5 sweep, the reproduction's 3 x 10
             record(learner_cost(args.env, agents))
     if "search" in parts:
         for states in (128, 15 * args.sweep_envs):
