@@ -557,10 +557,17 @@ def search_cost(env_name: str, states: int, k: int = 10, calls: int = 100) -> li
     return results
 
 
-def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 1000) -> dict:
+# The learner's two gradient steps, the same maths: its losses in separate passes, and fused
+# into one actor forward, one batched critic forward and one backward pass.
+UPDATES = {"separate": "update", "fused": "update_fused"}
+
+
+def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 1000, step: str = "separate") -> dict:
     """jtroac's gradient step alone (sample from a full 1M buffer, update, Polyak), `agents`
-    vmapped, in a jitted lax.scan: what the gradient steps cost without any acting."""
+    vmapped, in a jitted lax.scan: what the gradient steps cost without any acting. `step`: a
+    name of UPDATES."""
     replay, learner_lib = jtroac.buffer, jtroac.learner
+    update = getattr(learner_lib, UPDATES[step])
 
     env = jtroac.envs.AutoReset(jtroac.envs.make_env(env_name), 1000)
     obs_size, act_size = env.observation_size, env.action_size
@@ -582,13 +589,13 @@ def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 10
         def one_agent(learner, buffer, hp, key):
             def step(learner, k):
                 k_sample, k_update = jax.random.split(k)
-                return learner_lib.update(nets, learner, replay.sample(buffer, k_sample, batch), k_update, hp)[0], None
+                return update(nets, learner, replay.sample(buffer, k_sample, batch), k_update, hp)[0], None
             return jax.lax.scan(step, learner, jax.random.split(key, updates))[0]
         return jax.vmap(one_agent)(learners, buffers, hp, jax.random.split(key, agents))
 
     first_call_s, seconds = time_steady(many, learners)
     ms = seconds / updates * 1e3
-    return {"part": f"learner alone, {agents} agent(s), batch {batch}", "ms_per_update": ms,
+    return {"part": f"learner alone, {step} step, {agents} agent(s), batch {batch}", "ms_per_update": ms,
             "gradient_steps_per_s": agents * 1e3 / ms, "first_call_s": first_call_s}
 
 
@@ -604,9 +611,10 @@ def markdown(results: list[dict]) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     learners = [r for r in results if "ms_per_update" in r]
     if learners:
-        lines += ["", "| learner | ms per (vmapped) update | grad steps/s | first call (s) |", "|---|---|---|---|"]
+        lines += ["", "| learner | ms per (vmapped) update | grad steps/s | ratio | first call (s) |", "|---|---|---|---|---|"]
         for r in learners:
-            lines.append(f"| {r['part']} | {r['ms_per_update']:.3f} | {r['gradient_steps_per_s']:.0f} | "
+            ratios = "; ".join(f"{x:.2f}x {name}" for name, x in r.get("ratios", {}).items())
+            lines.append(f"| {r['part']} | {r['ms_per_update']:.3f} | {r['gradient_steps_per_s']:.0f} | {ratios} | "
                          f"{r['first_call_s']:.1f} |")
     searches = [r for r in results if "while_loop_ms" in r]
     if searches:
@@ -708,10 +716,13 @@ def main(argv=None):
                       reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
     paper = dict(jtroac_settings(brax_paper), epochs=2)
 
+    def rate(result):  # what a ratio compares: env steps/s, or for the learner alone gradient steps/s
+        return result.get("env_steps_per_s", result.get("gradient_steps_per_s"))
+
     def record(result, *vs):
         """vs: names of baselines of this run; the result gets its ratio to each."""
         result["device"] = device
-        result["ratios"] = {name: result["env_steps_per_s"] / baselines[name] for name in vs if name in baselines}
+        result["ratios"] = {name: rate(result) / baselines[name] for name in vs if name in baselines}
         results.append(result)
         print(json.dumps(result), flush=True)
         # renamed into place: a benchmark killed mid-write (at a time limit, say) keeps the records before
@@ -721,7 +732,7 @@ def main(argv=None):
         return result
 
     def baseline(name, result, *vs):
-        baselines[name] = record(result, *vs)["env_steps_per_s"]
+        baselines[name] = rate(record(result, *vs))
 
     def jtroac_algos(label, settings, own, *vs, **extra):
         """Each of --algos alone; SAC's figure (named `own`) is the others' baseline too."""
@@ -766,7 +777,9 @@ def main(argv=None):
                     record(result, f"xla {label}", brax_run)
     if "learner" in parts:
         for agents in (1, 15, 30):  # one agent, the 3 x 5 sweep, the reproduction's 3 x 10
-            record(learner_cost(args.env, agents))
+            for batch in (256, 512):  # the paper's batch, and Brax's
+                baseline(f"learner {agents} {batch}", learner_cost(args.env, agents, batch))
+                record(learner_cost(args.env, agents, batch, step="fused"), f"learner {agents} {batch}")
     if "search" in parts:
         for states in (128, 15 * args.sweep_envs):
             for result in search_cost(args.env, states):

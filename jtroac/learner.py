@@ -163,3 +163,91 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
         td_calibration=losses.batch_correlation(spread, td_error),
     )
     return learner, step_losses
+
+
+def _members(critic_params):
+    """The ensemble's per-member parameters, stacked on a leading axis (nn.vmap's layout)."""
+    return critic_params["params"]["VmapMLP_0"]
+
+
+def fused_critics(nets: Networks, blocks):
+    """Q of several (parameters, observation, action) blocks in one batched pass over all their
+    ensemble members: blocks [(critic_params, obs [B, O], action [B, A])] -> [Q [B, N] per block].
+    One chain of batched matmuls where the blocks' separate calls would launch one chain each."""
+    from jtroac.networks import MLP
+
+    size = nets.critic.size
+    params = jax.tree_util.tree_map(lambda *leaves: jnp.concatenate(leaves), *[_members(p) for p, _, _ in blocks])
+    inputs = jnp.concatenate([jnp.broadcast_to(jnp.concatenate([o, a], axis=-1), (size,) + o.shape[:-1]
+                                               + (o.shape[-1] + a.shape[-1],)) for _, o, a in blocks])
+    member = MLP(nets.critic.hidden, 1)
+    q = jax.vmap(lambda p, x: member.apply({"params": p}, x)[..., 0])(params, inputs)  # [blocks * N, B]
+    return [q[i * size:(i + 1) * size].T for i in range(len(blocks))]
+
+
+def update_fused(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> tuple[Learner, Losses]:
+    """`update` in fewer kernels, the same maths: one actor forward over the batch's observations
+    and next observations together, one batched critic forward over the three uses of the
+    ensemble (the current critics at the policy's actions for the actor's loss, the target
+    critics at the next actions for the target, the current critics at the batch's actions for
+    the critics' loss), and one backward pass for actor and critics.
+
+    The two losses share that pass but not their gradients: the actor's loss sees the critics
+    through stop_gradient, and the critics' target is held fixed, so the gradient of their sum
+    with respect to (actor, critics) is each loss's gradient with respect to its own network, as
+    in `update`. The same keys draw the same actions."""
+    k_target, k_actor = jax.random.split(key)
+    target_entropy = -float(nets.actor.action_size)
+    size = batch.obs.shape[0]
+
+    def losses_of(actor_params, critic_params):
+        mu, std = nets.actor.apply(actor_params, jnp.concatenate([batch.obs, batch.next_obs]))
+        action, log_prob = tanh_gaussian_sample(k_actor, mu[:size], std[:size])
+        next_action, next_log_prob = tanh_gaussian_sample(k_target, mu[size:], std[size:])
+        # the temperature steps first, on the policy's log-probabilities as they are
+        loss_temperature, temperature_grad = jax.value_and_grad(losses.temperature_loss)(
+            learner.log_temperature, jax.lax.stop_gradient(log_prob), target_entropy)
+        log_temperature, temperature_opt = _adam_step(
+            _adam(hp.lr_temperature), temperature_grad, learner.temperature_opt, learner.log_temperature)
+        temperature = jax.lax.stop_gradient(jnp.exp(log_temperature))
+        q_actor, q_next, q_data = fused_critics(nets, [
+            (jax.lax.stop_gradient(critic_params), batch.obs, action),
+            (learner.target_critic_params, batch.next_obs, jax.lax.stop_gradient(next_action)),
+            (critic_params, batch.obs, batch.action),
+        ])
+        next_q = jnp.where(hp.independent_targets, q_next, confidence_bound(q_next, hp.beta_lb)[:, None])
+        target = jax.lax.stop_gradient(losses.critic_target(
+            batch.reward[:, None], batch.terminated[:, None], next_q, next_log_prob[:, None], temperature, hp.gamma,
+            hp.reward_scale))
+        loss_actor = losses.actor_loss(log_prob, confidence_bound(q_actor, hp.beta_lb), temperature)
+        loss_critic = losses.critic_loss(q_data, target)
+        aux = (loss_actor, loss_critic, loss_temperature, log_temperature, temperature_opt, temperature, log_prob,
+               q_data, target)
+        return loss_actor + loss_critic, aux
+
+    (actor_grads, critic_grads), aux = jax.grad(losses_of, argnums=(0, 1), has_aux=True)(
+        learner.actor_params, learner.critic_params)
+    loss_actor, loss_critic, loss_temperature, log_temperature, temperature_opt, temperature, log_prob, q_data, target = aux
+    spread = ensemble_spread(q_data)
+    td_error = jnp.abs(jnp.mean(target, axis=-1) - jnp.mean(q_data, axis=-1))
+    actor_params, actor_opt = _adam_step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
+    critic_params, critic_opt = _adam_step(_adam(hp.lr_critic), critic_grads, learner.critic_opt,
+                                           learner.critic_params)
+    return Learner(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_critic_params=optax.incremental_update(critic_params, learner.target_critic_params, hp.tau),
+        log_temperature=log_temperature,
+        actor_opt=actor_opt,
+        critic_opt=critic_opt,
+        temperature_opt=temperature_opt,
+    ), Losses(
+        critic=loss_critic,
+        actor=loss_actor,
+        temperature_loss=loss_temperature,
+        entropy=-jnp.mean(log_prob),
+        temperature=temperature,
+        critic_spread=jnp.mean(spread),
+        td_calibration=losses.batch_correlation(spread, td_error),
+    )
+

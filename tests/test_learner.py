@@ -425,3 +425,24 @@ def test_batch_correlation_by_hand():
     assert float(batch_correlation(x, jnp.array([3.0, 2.0, 1.0]))) == pytest.approx(-1.0)
     assert float(batch_correlation(x, jnp.array([1.0, 3.0, 2.0]))) == pytest.approx(0.5)
     assert float(batch_correlation(x, jnp.ones(3))) == 0.0  # no spread to correlate: 0, not NaN
+
+
+# --- the fused update ----------------------------------------------------------------------
+
+update_fused = jax.jit(L.update_fused, static_argnums=0)
+
+
+@pytest.mark.parametrize("critics, independent", [(2, False), (3, True)])
+def test_the_fused_update_is_the_update_to_float_rounding(critics, independent):
+    nets_n = L.make_networks(HIDDEN, ACT, critics)
+    hp = HParams(independent_targets=independent, beta_lb=-0.5 if independent else -1.0).as_arrays()
+    learner = init(jax.random.PRNGKey(0), nets_n, hp, OBS, ACT)
+    separate, fused = learner, learner
+    for i in range(5):  # a few steps: the states they start from drift apart no faster than rounding
+        batch, key = make_batch(jax.random.PRNGKey(20 + i)), jax.random.PRNGKey(40 + i)
+        separate, losses_separate = update(nets_n, separate, batch, key, hp)
+        fused, losses_fused = update_fused(nets_n, fused, batch, key, hp)
+        chex.assert_trees_all_close(losses_fused, losses_separate, rtol=1e-5, atol=1e-5)
+    chex.assert_trees_all_close(fused, separate, rtol=1e-5, atol=1e-6)
+    assert float(jnp.max(jnp.abs(fused.critic_params["params"]["VmapMLP_0"]["Dense_0"]["kernel"]
+                                 - learner.critic_params["params"]["VmapMLP_0"]["Dense_0"]["kernel"]))) > 1e-4  # it learned
