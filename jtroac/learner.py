@@ -136,33 +136,34 @@ def update(nets: Networks, learner: Learner, batch: Batch, key, hp: HParams) -> 
         return losses.critic_loss(q, target), q
 
     (loss_critic, q_data), critic_grads = jax.value_and_grad(critic_loss, has_aux=True)(learner.critic_params)
-    # Is the ensemble's disagreement where its error is? Its std against the TD error of its mean.
+    losses_of_step = Losses(critic=loss_critic, actor=loss_actor, temperature_loss=loss_temperature,
+                            entropy=-jnp.mean(log_prob), temperature=temperature, **ensemble_calibration(q_data, target))
+    return apply_gradients(learner, hp, actor_grads, critic_grads, log_temperature, temperature_opt), losses_of_step
+
+
+def ensemble_calibration(q_data, target) -> dict:
+    """Is the ensemble's disagreement where its error is? Its std at the batch's (s, a), and that
+    std's correlation with the TD error of its mean: Losses' critic_spread and td_calibration."""
     spread = ensemble_spread(q_data)
     td_error = jnp.abs(jnp.mean(target, axis=-1) - jnp.mean(q_data, axis=-1))
+    return {"critic_spread": jnp.mean(spread), "td_calibration": losses.batch_correlation(spread, td_error)}
 
+
+def apply_gradients(learner: Learner, hp: HParams, actor_grads, critic_grads, log_temperature,
+                    temperature_opt) -> Learner:
+    """The Adam steps of actor and critics, the temperature already stepped, then the Polyak step."""
     actor_params, actor_opt = _adam_step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
     critic_params, critic_opt = _adam_step(_adam(hp.lr_critic), critic_grads, learner.critic_opt,
                                            learner.critic_params)
-    target_critic_params = optax.incremental_update(critic_params, learner.target_critic_params, hp.tau)
-    learner = Learner(
+    return Learner(
         actor_params=actor_params,
         critic_params=critic_params,
-        target_critic_params=target_critic_params,
+        target_critic_params=optax.incremental_update(critic_params, learner.target_critic_params, hp.tau),
         log_temperature=log_temperature,
         actor_opt=actor_opt,
         critic_opt=critic_opt,
         temperature_opt=temperature_opt,
     )
-    step_losses = Losses(
-        critic=loss_critic,
-        actor=loss_actor,
-        temperature_loss=loss_temperature,
-        entropy=-jnp.mean(log_prob),
-        temperature=temperature,
-        critic_spread=jnp.mean(spread),
-        td_calibration=losses.batch_correlation(spread, td_error),
-    )
-    return learner, step_losses
 
 
 def _members(critic_params):
@@ -228,26 +229,7 @@ def update_fused(nets: Networks, learner: Learner, batch: Batch, key, hp: HParam
     (actor_grads, critic_grads), aux = jax.grad(losses_of, argnums=(0, 1), has_aux=True)(
         learner.actor_params, learner.critic_params)
     loss_actor, loss_critic, loss_temperature, log_temperature, temperature_opt, temperature, log_prob, q_data, target = aux
-    spread = ensemble_spread(q_data)
-    td_error = jnp.abs(jnp.mean(target, axis=-1) - jnp.mean(q_data, axis=-1))
-    actor_params, actor_opt = _adam_step(_adam(hp.lr_actor), actor_grads, learner.actor_opt, learner.actor_params)
-    critic_params, critic_opt = _adam_step(_adam(hp.lr_critic), critic_grads, learner.critic_opt,
-                                           learner.critic_params)
-    return Learner(
-        actor_params=actor_params,
-        critic_params=critic_params,
-        target_critic_params=optax.incremental_update(critic_params, learner.target_critic_params, hp.tau),
-        log_temperature=log_temperature,
-        actor_opt=actor_opt,
-        critic_opt=critic_opt,
-        temperature_opt=temperature_opt,
-    ), Losses(
-        critic=loss_critic,
-        actor=loss_actor,
-        temperature_loss=loss_temperature,
-        entropy=-jnp.mean(log_prob),
-        temperature=temperature,
-        critic_spread=jnp.mean(spread),
-        td_calibration=losses.batch_correlation(spread, td_error),
-    )
+    losses_of_step = Losses(critic=loss_critic, actor=loss_actor, temperature_loss=loss_temperature,
+                            entropy=-jnp.mean(log_prob), temperature=temperature, **ensemble_calibration(q_data, target))
+    return apply_gradients(learner, hp, actor_grads, critic_grads, log_temperature, temperature_opt), losses_of_step
 
