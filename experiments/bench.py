@@ -675,6 +675,9 @@ def main(argv=None):
                              "XLA setting (fewer for a shorter benchmark)")
     parser.add_argument("--twin-batches", default="1,128,3840",
                         help="batches of part twins (each Gymnasium task, or --env's alone, against its Brax twin)")
+    parser.add_argument("--learner-agents", default="1,15,30",
+                        help="part learner: vmapped agents (one, the 3 x 5 sweep, the reproduction's 3 x 10)")
+    parser.add_argument("--learner-batches", default="256,512", help="part learner: batch sizes (the paper's, Brax's)")
     parser.add_argument("--impl-envs", default=",".join(IMPL_ENVS),
                         help="part impls: comma-separated tasks whose physics MJX's jax and warp implementations step")
     parser.add_argument("--out", default="bench-out")
@@ -700,6 +703,9 @@ def main(argv=None):
     xla_regimes = choices_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
     algos = choices_of("--algos", args.algos, jtroac.ALGOS)  # before the Brax run that comes first, not after it
     impl_envs = choices_of("--impl-envs", args.impl_envs, jtroac.config.BRAX_ENVS)
+    for option, value in (("--learner-agents", args.learner_agents), ("--learner-batches", args.learner_batches)):
+        if not re.fullmatch(r"[1-9]\d*(,[1-9]\d*)*", value):
+            parser.error(f"{option}: comma-separated whole numbers >= 1, got {value!r}")
     if "impls" in parts:
         from mujoco.mjx import warp as mjx_warp
 
@@ -776,8 +782,8 @@ def main(argv=None):
                 else:
                     record(result, f"xla {label}", brax_run)
     if "learner" in parts:
-        for agents in (1, 15, 30):  # one agent, the 3 x 5 sweep, the reproduction's 3 x 10
-            for batch in (256, 512):  # the paper's batch, and Brax's
+        for agents in [int(a) for a in args.learner_agents.split(",")]:
+            for batch in [int(b) for b in args.learner_batches.split(",")]:
                 baseline(f"learner {agents} {batch}", learner_cost(args.env, agents, batch))
                 record(learner_cost(args.env, agents, batch, step="fused"), f"learner {agents} {batch}")
     if "search" in parts:

@@ -237,6 +237,7 @@ def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path,
     (["--profile-regimes", ","], "--profile-regimes: unknown none given; choose from paper, brax"),
     (["--algos", "sac,toac"], "--algos: unknown toac; choose from sac, oac, troac"),
     (["--impl-envs", "hopper,pendulum"], "--impl-envs: unknown pendulum; choose from hopper, halfcheetah, ant"),
+    (["--learner-agents", "1,0"], "--learner-agents: comma-separated whole numbers >= 1, got '1,0'"),
 ])
 def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
     import bench
