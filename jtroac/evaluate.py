@@ -52,10 +52,11 @@ class Policies(NamedTuple):
     epochs: int  # of the checkpoint read
 
 
-def load_policies(run_dir: str, **changes) -> Policies:
-    """The actors of a run's latest checkpoint (policy-only checkpoints are enough); `changes`
-    replace fields of the run's Config (eval_episodes, physics). A ConfigError (one line) for a
-    run that cannot be read."""
+def load_policies(run_dir: str, saved: dict | None = None, **changes) -> Policies:
+    """The actors of a run's latest checkpoint (policy-only checkpoints are enough); `saved`: its
+    config.json as the caller read it (rundir.read_config), else read here; `changes` replace
+    fields of the run's Config (eval_episodes, physics). A ConfigError (one line) for a run that
+    cannot be read."""
     import jax
 
     from jtroac import checkpoint
@@ -63,7 +64,7 @@ def load_policies(run_dir: str, **changes) -> Policies:
     from jtroac.rundir import RunDirError, checkpoint_dir, config_of, read_config
     from jtroac.sweep import stack
 
-    config, agents = config_of(read_config(run_dir, option="RUN_DIR"))
+    config, agents = config_of(read_config(run_dir, option="RUN_DIR") if saved is None else saved)
     config = dataclasses.replace(config, **changes)
     program = make_train(config)
     _, hparams = stack(agents)
@@ -96,7 +97,8 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
 
     from jtroac.rundir import read_config
 
-    env = read_config(run_dir, option="RUN_DIR")["config"]["env"]  # readable, and written by the trainer
+    saved = read_config(run_dir, option="RUN_DIR")  # read once: readable, and written by the trainer
+    env = saved["config"]["env"]
     check(not gymnasium or env in GYMNASIUM_ENVS, f"--gymnasium rolls out in Gymnasium's own environment, which "
           f"jtroac offers for {', '.join(GYMNASIUM_ENVS)}; {run_dir} trained on {env}")
     check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
@@ -106,7 +108,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
         changes["eval_episodes"] = episodes
     if physics is not None:
         changes["physics"] = physics
-    config, agents, program, policy, step = load_policies(run_dir, **changes)
+    config, agents, program, policy, step = load_policies(run_dir, saved, **changes)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
     returns = np.asarray(jax.jit(jax.vmap(program.evaluate))(policy["actor"], policy["obs_stats"], keys))
     theirs = in_gymnasium(program, policy, config, [a.name for a in agents], seed) if gymnasium else None

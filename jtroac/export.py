@@ -78,10 +78,10 @@ def write_policy(run_dir: str, out: str, format: str = "onnx", agent: str | None
     check_out(out)
     # The agent is checked against config.json before the checkpoint is read: a wrong name
     # should not wait for the policies to load.
-    _, agents = config_of(read_config(run_dir, option="RUN_DIR"))
-    names = [a.name for a in agents]
+    saved = read_config(run_dir, option="RUN_DIR")
+    names = [a.name for a in config_of(saved)[1]]
     index = agent_index(names, agent, run_dir)
-    config, _, program, policy, epochs = load_policies(run_dir)
+    config, _, program, policy, epochs = load_policies(run_dir, saved)
     params, obs_stats = jax.tree_util.tree_map(lambda x: x[index], (policy["actor"], policy["obs_stats"]))
     # The parameters and statistics are bound, not arguments: they become constants of the
     # exported function, whose one input is the observation.

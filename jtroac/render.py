@@ -63,15 +63,18 @@ def render_policy(run_dir: str, out: str, agent: str | None = None, episodes: in
     """Writes `episodes` episodes of the agent's deterministic policy to `out` (.mp4 or .gif); a
     ConfigError (one line) for an option that does not fit, or a run that cannot be read or
     rendered."""
+    from jtroac.rundir import read_config
+
     check_options(out, episodes, seed, width, height, max_steps)
-    name, index = chosen_agent(run_dir, agent)
+    saved = read_config(run_dir, option="RUN_DIR")
+    name, index = chosen_agent(run_dir, saved, agent)
     choose_gl_backend()
     import jax
 
     from jtroac.envs import step_keeping_types, strip_weak_types
     from jtroac.evaluate import deterministic_actor, load_policies
 
-    config, agents, program, policy, _ = load_policies(run_dir)
+    config, agents, program, policy, _ = load_policies(run_dir, saved)
     env = program.env.env  # the raw env under the trainer's AutoReset: episodes end here, not there
     act = deterministic_actor(program, config)
     params, stats = jax.tree_util.tree_map(lambda x: x[index], (policy["actor"], policy["obs_stats"]))
@@ -129,11 +132,9 @@ def check_options(out, episodes, seed, width, height, max_steps):
           f"--max-steps must be >= 1 and below 2**31, got {max_steps}")
 
 
-def chosen_agent(run_dir: str, agent: str | None) -> tuple[str, int]:
-    """The agent's name and index in the run; the run must be on an env with a MuJoCo model."""
-    from jtroac.rundir import read_config
-
-    saved = read_config(run_dir, option="RUN_DIR")
+def chosen_agent(run_dir: str, saved: dict, agent: str | None) -> tuple[str, int]:
+    """The agent's name and index in the run (`saved`: its config.json); the run must be on an env
+    with a MuJoCo model."""
     env = saved["config"].get("env")
     check(env in MJX_ENVS or env.startswith(DMC_PREFIX), f"RUN_DIR {run_dir} trained on {env}, which has no "
           f"MuJoCo model to render; the envs that render: {', '.join(MJX_ENVS)} and the {DMC_PREFIX}TASK tasks")
