@@ -20,18 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from jtroac.brax_base import Env, State
-from jtroac.config import DMC_PREFIX, ConfigError, dmc_install_error, env_error
-
-
-def playground_suite(env: str):
-    """Playground's dm_control_suite module; a one-line ConfigError naming the extra if it is missing."""
-    try:
-        import mujoco_playground
-    except ModuleNotFoundError as error:
-        if error.name != "mujoco_playground":
-            raise
-        raise ConfigError(dmc_install_error(env)) from None
-    return mujoco_playground.dm_control_suite
+from jtroac.config import DMC_PREFIX, ConfigError, env_error
 
 
 def flat_observation(obs) -> jax.Array:
@@ -49,11 +38,12 @@ class PlaygroundTask(Env):
     def __init__(self, task: str):
         """`task`: a name of DMC_TASKS, with or without the dmc: prefix."""
         env = task if task.startswith(DMC_PREFIX) else DMC_PREFIX + task
-        error = env_error(env)
+        error = env_error(env)  # an unknown task, or Playground not installed: one line naming the extra
         if error is not None:
             raise ConfigError(error)
+        from mujoco_playground import dm_control_suite as suite
+
         task = env[len(DMC_PREFIX):]
-        suite = playground_suite(env)
         self.task = task
         self.config = suite.get_default_config(task)
         # impl "jax": Playground's DMC configs ask for MuJoCo Warp; jtroac vmaps and shards MJX's JAX
