@@ -132,13 +132,12 @@ def measures(metrics) -> dict:
     return out
 
 
-def comparison_table(metrics, baseline: str) -> str:
-    """Every other group against `baseline`, measure by measure: the probability that a seed of
-    the group does better than a seed of the baseline, its 95 % interval, and one of better,
-    worse or undecided."""
+def comparison_table(scores: dict, baseline: str) -> str:
+    """Every other group against `baseline`, measure by measure (`scores`: measures' of the run):
+    the probability that a seed of the group does better than a seed of the baseline, its 95 %
+    interval, and one of better, worse or undecided."""
     from jtroac import statistics as st
 
-    scores = measures(metrics)
     groups = [g for g in scores["final return"] if g != baseline]
     lines = [f"Against {baseline}: P(a seed of the group does better than one of {baseline}) [95 % interval]:", "",
              "| group | " + " | ".join(f"{name} ({way})" for name, way in COMPARED if name in scores) + " |",
@@ -202,7 +201,7 @@ def summary_table(run_dir: str, baseline: str | None = None) -> str:
             e = st.probability_of_improvement(x, y)
             lines.append(f"| {claim} | {name} | {e.point:.2f} [{e.low:.2f}, {e.high:.2f}] | {st.verdict(e)} |")
     if baseline is not None:
-        lines += ["", comparison_table(metrics, baseline)]
+        lines += ["", comparison_table(scores, baseline)]
     steps = int(metrics["env_steps"].max())
     lines.append("")
     lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min "

@@ -269,7 +269,7 @@ def test_groups_compare_with_a_baseline_measure_by_measure():
                              "eval_return": final + seed + epoch, "exploration_steps": 100,
                              "boundary_fraction": boundary + 0.01 * seed, "discontinuity_cost": 1.0 + 0.01 * seed,
                              "td_calibration": 0.1 * seed})
-    table = reproduce.comparison_table(pd.DataFrame(rows), "troac-shared-fixed")
+    table = reproduce.comparison_table(reproduce.measures(pd.DataFrame(rows)), "troac-shared-fixed")
     lines = table.splitlines()
     assert lines[2] == ("| group | final return (higher) | area under the curve (higher) | boundary fraction (lower) | "
                         "discontinuity cost (lower) | TD calibration (higher) |")
