@@ -176,13 +176,28 @@ def plot_sweep(env: str, runs: list[Run], out: str) -> str | None:
     return save(fig, out, f"sweep-{env}.png")
 
 
+def group_counts(runs: list[Run], name: str, algos=None) -> dict[str, np.ndarray]:
+    """{group: counts} of the histograms.npz array `name` [epochs, agents, ..., bins], summed over
+    the epochs and seeds of every run, for the agents of `algos` (None: all). Histograms of
+    different lengths (another run's K_max) are padded to the longer."""
+    counts = {}
+    for run in runs:
+        totals = run.histograms[name].sum(0)  # [agents, ..., bins]
+        for agent, algo, total in zip(run.histograms["agents"], run.histograms["algos"], totals):
+            if algos is not None and algo not in algos:
+                continue
+            group = group_of(str(agent))
+            previous = counts.get(group, np.zeros_like(total))
+            size = max(previous.shape[-1], total.shape[-1])
+            pad = [(0, 0)] * (total.ndim - 1)
+            counts[group] = (np.pad(previous, pad + [(0, size - previous.shape[-1])])
+                             + np.pad(total, pad + [(0, size - total.shape[-1])]))
+    return counts
+
+
 def action_density(runs: list[Run]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Bin edges and {group: density [dims, 41]} of exploration actions pooled over seeds and epochs."""
-    counts = defaultdict(lambda: 0)
-    for run in runs:
-        totals = run.histograms["action_histogram"].sum(0)  # [agents, dims, bins]
-        for agent, total in zip(run.histograms["agents"], totals):
-            counts[group_of(str(agent))] = counts[group_of(str(agent))] + total
+    counts = group_counts(runs, "action_histogram")
     edges = runs[0].histograms["bin_edges"]
     width = np.diff(edges)
     return edges, {g: c / np.maximum(c.sum(-1, keepdims=True), 1) / width for g, c in counts.items()}
@@ -222,16 +237,7 @@ def plot_line_search(env: str, runs: list[Run], out: str) -> str | None:
     if not troac:
         return None
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8))
-    j_counts = defaultdict(lambda: 0)
-    for run in troac:
-        totals = run.histograms["j_histogram"].sum(0)  # [agents, k_max + 2]
-        for agent, algo, total in zip(run.histograms["agents"], run.histograms["algos"], totals):
-            if algo == "troac":
-                previous = j_counts[group_of(str(agent))]
-                if np.ndim(previous):  # pad both to the longer histogram (another run's K_max)
-                    size = max(len(previous), len(total))
-                    previous, total = np.pad(previous, (0, size - len(previous))), np.pad(total, (0, size - len(total)))
-                j_counts[group_of(str(agent))] = previous + total
+    j_counts = group_counts(troac, "j_histogram", ("troac",))
     style = styles(j_counts)
     for group, total in j_counts.items():
         left.bar(np.arange(len(total)), total / max(total.sum(), 1), alpha=0.6, label=group,
@@ -258,12 +264,7 @@ def plot_trust_region(env: str, runs: list[Run], out: str) -> str | None:
     if not optimistic:
         return None
     fig, (left, middle, right) = plt.subplots(1, 3, figsize=(16, 3.8))
-    rho_counts = defaultdict(lambda: 0)
-    for run in optimistic:
-        totals = run.histograms["rho_histogram"].sum(0)  # [agents, bins]
-        for agent, algo, total in zip(run.histograms["agents"], run.histograms["algos"], totals):
-            if algo != "sac":
-                rho_counts[group_of(str(agent))] = rho_counts[group_of(str(agent))] + total
+    rho_counts = group_counts(optimistic, "rho_histogram", ("oac", "troac"))
     deltas = {g: t for g, t in curves(optimistic, "delta").items() if g in rho_counts}
     style = styles(curves(optimistic, "td_calibration"))
     for group, table in deltas.items():
