@@ -102,13 +102,12 @@ def add_exploration(
     k_max = acc.j_histogram.shape[0] - 2
     # A fallback at an agent's own K < k_max sits at K + 1 in the histogram.
     j_one_hot = jax.nn.one_hot(jnp.clip(search.j, 0, k_max + 1), k_max + 2, dtype=jnp.int32)
-    optimistic = hp.delta > 0
     fell_back = search.j > hp.max_backtracks
-    accepted_troac = hp.line_search & optimistic & ~fell_back
-    gain = jnp.where(optimistic & ~fell_back, search.q_mean - search.q_mu, 0.0)
-    not_improving = accepted_troac & (search.q_mean <= search.q_mu)
+    shifted = (hp.delta > 0) & ~fell_back  # an optimistic step was taken: OAC's, or TROAC's accepted one
+    gain = jnp.where(shifted, search.q_mean - search.q_mu, 0.0)
+    not_improving = hp.line_search & shifted & (search.q_mean <= search.q_mu)
     rho, informative = improvement_ratio(search)
-    rho_counted = optimistic & ~fell_back & informative
+    rho_counted = shifted & informative
     rho_one_hot = jax.nn.one_hot(rho_bins(rho), RHO_BINS, dtype=jnp.int32) * rho_counted[:, None]
     return acc.replace(
         exploration_steps=acc.exploration_steps + n,
