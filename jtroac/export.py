@@ -68,7 +68,7 @@ def write_policy(run_dir: str, out: str, format: str = "onnx", agent: str | None
     import jax
 
     from jtroac.evaluate import deterministic_actor, load_policies
-    from jtroac.rundir import config_of, read_config
+    from jtroac.rundir import agent_index, read_config
 
     check(format in FORMATS, f"--format must be one of {', '.join(FORMATS)}, got {format!r}")
     # an optional extra: it pins orbax-checkpoint below what jtroac needs otherwise. Looked for
@@ -79,8 +79,7 @@ def write_policy(run_dir: str, out: str, format: str = "onnx", agent: str | None
     # The agent is checked against config.json before the checkpoint is read: a wrong name
     # should not wait for the policies to load.
     saved = read_config(run_dir, option="RUN_DIR")
-    names = [a.name for a in config_of(saved)[1]]
-    index = agent_index(names, agent, run_dir)
+    index = agent_index(saved, agent, run_dir)
     config, _, program, policy, epochs = load_policies(run_dir, saved)
     params, obs_stats = jax.tree_util.tree_map(lambda x: x[index], (policy["actor"], policy["obs_stats"]))
     # The parameters and statistics are bound, not arguments: they become constants of the
@@ -89,17 +88,7 @@ def write_policy(run_dir: str, out: str, format: str = "onnx", agent: str | None
     sizes = program.env.observation_size, program.env.action_size
     serialized = to_onnx_bytes(act, sizes[0]) if format == "onnx" else to_jax_bytes(act, sizes[0])
     write_file(out, serialized)
-    return Exported(out, format, names[index], epochs, *sizes)
-
-
-def agent_index(names: list[str], agent: str | None, run_dir: str) -> int:
-    """The position of `agent` in the run (and in its checkpoint's stacked parameters)."""
-    listed = ", ".join(names)
-    if agent is None:
-        check(len(names) == 1, f"--agent is needed: RUN_DIR {run_dir} has {len(names)} agents, {listed}")
-        return 0
-    check(agent in names, f"--agent {agent}: no such agent in RUN_DIR {run_dir}; its agents: {listed}")
-    return names.index(agent)
+    return Exported(out, format, saved["agents"][index]["name"], epochs, *sizes)
 
 
 def to_onnx_bytes(act, observation_size: int) -> bytes:

@@ -135,15 +135,13 @@ def check_options(out, episodes, seed, width, height, max_steps):
 def chosen_agent(run_dir: str, saved: dict, agent: str | None) -> tuple[str, int]:
     """The agent's name and index in the run (`saved`: its config.json); the run must be on an env
     with a MuJoCo model."""
+    from jtroac.rundir import agent_index
+
     env = saved["config"].get("env")
     check(env in MJX_ENVS or env.startswith(DMC_PREFIX), f"RUN_DIR {run_dir} trained on {env}, which has no "
           f"MuJoCo model to render; the envs that render: {', '.join(MJX_ENVS)} and the {DMC_PREFIX}TASK tasks")
-    names = [a["name"] for a in saved["agents"]]
-    if agent is None:
-        check(len(names) == 1, f"--agent is needed: {run_dir} has {len(names)} agents: {', '.join(names)}")
-        return names[0], 0
-    check(agent in names, f"--agent {agent}: {run_dir} has no such agent; its agents: {', '.join(names)}")
-    return agent, names.index(agent)
+    index = agent_index(saved, agent, run_dir)
+    return saved["agents"][index]["name"], index
 
 
 def choose_gl_backend():

@@ -276,6 +276,20 @@ def config_of(saved: dict):
     return Config(**fields), agents
 
 
+def agent_index(saved: dict, agent: str | None, run_dir: str) -> int:
+    """The position of `agent` among the run's agents (`saved`: its config.json), which is its
+    place in the checkpoint's stacked parameters; None is the run's only agent."""
+    names = [a["name"] for a in saved["agents"]]
+    listed = ", ".join(names)
+    if agent is None:
+        if len(names) != 1:
+            raise RunDirError(f"--agent is needed: RUN_DIR {run_dir} has {len(names)} agents, {listed}")
+        return 0
+    if agent not in names:
+        raise RunDirError(f"--agent {agent}: no such agent in RUN_DIR {run_dir}; its agents: {listed}")
+    return names.index(agent)
+
+
 def has_metrics(run_dir: str) -> bool:
     return os.path.exists(os.path.join(run_dir, METRICS))
 

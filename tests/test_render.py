@@ -178,9 +178,9 @@ def test_a_pendulum_run_is_refused_naming_the_envs_that_render(tmp_path, capsys)
 
 def test_the_agent_must_be_named_where_there_are_several_and_must_exist(hopper_run, tmp_path, capsys):
     run, out = hopper_run, tmp_path / "x.mp4"
-    assert error_of(capsys, run, "--out", out) == f"error: --agent is needed: {run} has 2 agents: sac-seed0, troac-seed0"
+    assert error_of(capsys, run, "--out", out) == f"error: --agent is needed: RUN_DIR {run} has 2 agents, sac-seed0, troac-seed0"
     assert error_of(capsys, run, "--out", out, "--agent", "oac") == (
-        f"error: --agent oac: {run} has no such agent; its agents: sac-seed0, troac-seed0")
+        f"error: --agent oac: no such agent in RUN_DIR {run}; its agents: sac-seed0, troac-seed0")
     assert not out.exists()
 
 
