@@ -42,7 +42,8 @@ class Task:
     closed_z: bool = False  # Ant's healthy_z range includes its ends, Hopper's and Walker2d's do not
     finite_state: bool = False  # Ant: unhealthy once qpos or qvel is not finite
     skipped_qpos: int = 1  # the positions left out of the observation: x, and for Ant also y
-    contact_cost_weight: float = 0.0  # Ant: on cfrc_ext clipped to [-1, 1], also in its observation
+    contact_cost_weight: float = 0.0  # Ant: on cfrc_ext clipped to [-1, 1]
+    contact_forces_observed: bool = False  # Ant: the same clipped cfrc_ext ends its observation
     # Ant's forward velocity is its torso body's, from xpos, which mj_step leaves one substep
     # behind qpos (kinematics run before the integration); the others' is qpos[0]'s.
     main_body: int | None = None
@@ -55,7 +56,8 @@ TASKS = {
     "Walker2d-v5": Task("walker2d_v5.xml", 4, 1e-3, 5e-3, "uniform", clip_qvel=10.0, healthy_reward=1.0,
                         healthy_z=(0.8, 2.0), healthy_angle=(-1.0, 1.0)),
     "Ant-v5": Task("ant.xml", 5, 0.5, 0.1, "normal", healthy_reward=1.0, healthy_z=(0.2, 1.0), z_index=2,
-                   closed_z=True, finite_state=True, skipped_qpos=2, contact_cost_weight=5e-4, main_body=1),
+                   closed_z=True, finite_state=True, skipped_qpos=2, contact_cost_weight=5e-4,
+                   contact_forces_observed=True, main_body=1),
 }
 
 
@@ -87,7 +89,7 @@ class GymnasiumTask(Env):
     @property
     def observation_size(self) -> int:
         m, t = self.mj_model, self.task
-        return m.nq - t.skipped_qpos + m.nv + (6 * (m.nbody - 1) if t.contact_cost_weight else 0)
+        return m.nq - t.skipped_qpos + m.nv + (6 * (m.nbody - 1) if t.contact_forces_observed else 0)
 
     @property
     def action_size(self) -> int:
@@ -103,7 +105,7 @@ class GymnasiumTask(Env):
         t = self.task
         qvel = data.qvel if t.clip_qvel is None else jnp.clip(data.qvel, -t.clip_qvel, t.clip_qvel)
         parts = [data.qpos[t.skipped_qpos:], qvel]
-        if t.contact_cost_weight:
+        if t.contact_forces_observed:
             parts.append(contact_forces(data)[1:].ravel())
         return jnp.concatenate(parts).astype(jnp.float32)
 
