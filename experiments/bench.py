@@ -213,13 +213,26 @@ def env_model(env_name: str, physics: str = "brax"):
     return model, int(raw._n_frames)
 
 
+def impl_data(model, impl: str, batch: int):
+    """One world's MJX data for `batch` vmapped worlds. MuJoCo Warp keeps one contact buffer for
+    all the worlds of a call, sized for a single world unless told (48 contacts for hopper): at
+    batch 256 hopper's worlds overflowed it and lost contacts (its worlds parted from a lone
+    world's by 15 in qpos), so it is sized for the batch."""
+    from mujoco import mjx
+
+    if impl != "warp":
+        return mjx.make_data(model, impl=impl)
+    one_world = int(mjx.make_data(model, impl=impl)._impl.naconmax)
+    return mjx.make_data(model, impl=impl, naconmax=batch * one_world)
+
+
 def impl_rollout(model, impl: str, n_frames: int, batch: int, steps: int):
     """(rollout, start, keys): `steps` env steps (n_frames physics steps each) of `batch` envs
     under one vmap, random actions as controls, from the model's initial state jittered."""
     from mujoco import mjx
 
     mx = mjx.put_model(model, impl=impl)
-    first = mjx.make_data(model, impl=impl)
+    first = impl_data(model, impl, batch)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     start = jax.jit(jax.vmap(lambda k: first.replace(qpos=first.qpos + 0.01 * jax.random.normal(k, first.qpos.shape))))
 
@@ -234,6 +247,33 @@ def impl_rollout(model, impl: str, n_frames: int, batch: int, steps: int):
         return jax.lax.scan(one, data, jax.random.split(key, steps))[0]
 
     return rollout, start, keys
+
+
+def batch_deviation(model, impl: str, n_frames: int, batch: int, steps: int = 100) -> float:
+    """The largest |qpos| difference between any of `batch` vmapped worlds and a lone world after
+    `steps` env steps, every world from the model's initial state under the same actions. Only
+    float rounding separates them, unless the batch shares something it outgrows (a contact buffer)."""
+    from mujoco import mjx
+
+    mx = mjx.put_model(model, impl=impl)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (steps, model.nu), minval=-1, maxval=1)
+
+    def final_qpos(worlds: int):
+        first = impl_data(model, impl, worlds)
+
+        def env_step(data, action):
+            data = data.replace(ctrl=action)
+            return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
+
+        @jax.jit
+        def rollout(actions):
+            data = jax.vmap(lambda _: first)(jnp.arange(worlds))
+            step = lambda d, a: (jax.vmap(env_step, in_axes=(0, None))(d, a), None)  # noqa: E731
+            return jax.lax.scan(step, data, actions)[0].qpos
+
+        return np.asarray(rollout(actions))
+
+    return float(np.abs(final_qpos(batch) - final_qpos(1)).max())
 
 
 def impl_agreement(model, impl: str, n_frames: int, steps: int = 300, seed: int = 0) -> dict:
@@ -268,8 +308,9 @@ def impl_agreement(model, impl: str, n_frames: int, steps: int = 300, seed: int 
 
 
 def impls(env_name: str, batches, steps: int = 50, big_batch_steps: int = 10, agreement_steps: int = 300) -> list[dict]:
-    """Raw env steps/s of the task's physics under each of IMPLS at each batch, and each one's
-    agreement with C MuJoCo; the jax implementation's figure first (the baseline)."""
+    """Raw env steps/s of the task's physics under each of IMPLS at each batch, each one's
+    agreement with C MuJoCo, and at each batch how far its worlds part from a lone world's
+    (batch_deviation); the jax implementation's figure first (the baseline)."""
     model, n_frames = env_model(env_name)
     rows = []
     for impl in IMPLS:
@@ -281,7 +322,7 @@ def impls(env_name: str, batches, steps: int = 50, big_batch_steps: int = 10, ag
             n = steps if batch <= 128 else big_batch_steps
             rows.append({"part": f"{env_name} physics b{batch} impl {impl}", "env": env_name, "impl": impl,
                          "batch": batch, "env_steps_per_s": batch * n / seconds, "first_call_s": first_call_s,
-                         **agreement})
+                         "batch_deviation": batch_deviation(model, impl, n_frames, batch), **agreement})
     return rows
 
 

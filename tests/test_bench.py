@@ -273,3 +273,14 @@ def test_the_impls_part_without_warp_says_how_to_install_it(tmp_path, capsys, mo
         bench.main(["--parts", "impls", "--out", str(tmp_path / "b")])
     assert stopped.value.code == 2
     assert 'needs warp-lang: pip install "mujoco-mjx[warp]"' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_warp_worlds_keep_their_contacts_at_a_batch_that_outgrows_one_worlds_buffer():
+    import bench
+
+    model, n_frames = bench.env_model("hopper")
+    # hopper lands within 60 steps; 32 worlds need more than one world's 48 contacts
+    assert int(bench.impl_data(model, "warp", 32)._impl.naconmax) == 32 * 48
+    for impl in bench.IMPLS:
+        assert bench.batch_deviation(model, impl, n_frames, batch=32, steps=60) < 1e-4, impl
