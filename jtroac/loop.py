@@ -24,7 +24,8 @@ from jtroac import checkpoint
 from jtroac.config import Config, check
 from jtroac.program import FINITE_STATE, compile_epoch
 from jtroac.progress import ProgressLine
-from jtroac.rundir import RunDirError, RunWriter, cause, checkpoint_dir, epoch_rows, latest_checkpoint, owned
+from jtroac.rundir import (RunDirError, RunWriter, cause, check_run_dir, checkpoint_dir, epoch_rows, latest_checkpoint,
+                           owned, unreadable_refused)
 from jtroac.sharding import gather
 from jtroac.sweep import Agent
 
@@ -101,20 +102,10 @@ def what_is_kept(run_dir: str | None, resumable_hint: bool = True) -> str:
     return where + (f": {how_to_continue(run_dir)}" if resumable_hint else "")
 
 
-@contextlib.contextmanager
-def _unreadable_refused(run_dir: str):
-    """A damaged checkpoint as one line that names it and says how to go on."""
-    try:
-        yield
-    except checkpoint.Unreadable as error:
-        raise RunDirError(f"--resume {run_dir}: {error}; if it is damaged, delete it to resume from the one "
-                          "before it") from None
-
-
 def _restore(mngr, run_dir: str, step: int, like):
     """The checkpoint after `step` epochs, shaped like `like` (checkpoint.abstract of the initial
     state, which the caller frees first: two full states with their buffers may not fit)."""
-    with _unreadable_refused(run_dir):
+    with unreadable_refused(run_dir):
         difference = checkpoint.layout_difference(checkpoint.restore_meta(mngr, step), like)
         if difference is not None:
             raise RunDirError(f"--resume {run_dir}: the checkpoint after epoch {step} holds another state than "
@@ -214,6 +205,8 @@ def train_agents(
         # (orbax's checkpoints take every process, each saving its own shards).
         if run_dir is not None and jax.process_index() == 0:
             scope.enter_context(owned(run_dir, "--resume" if resume else "--out"))
+        if run_dir is not None:
+            check_run_dir(run_dir, config, agents, resume)
         stop = scope.enter_context(StopRequests())
         started = time.perf_counter()
         keeps_checkpoints = run_dir is not None and bool(checkpoint_every or resume or time_limit_s)
@@ -222,14 +215,7 @@ def train_agents(
         if resume and start_epoch is None:
             # It stopped before its first checkpoint was complete: from the start, it trains as it would have.
             log(f"{run_dir} holds no complete checkpoint: training it again from its start")
-        if start_epoch is not None:  # checked before the minute of compilation
-            with _unreadable_refused(run_dir):
-                with_buffer = checkpoint.restore_meta(mngr, start_epoch)["with_buffer"]
-            if not with_buffer:
-                raise RunDirError(
-                    f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
-                    "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate"
-                )
+        if start_epoch is not None:
             if start_epoch >= config.num_epochs:  # nothing to train: say so rather than compile and exit
                 log(f"{run_dir} is already complete: all {config.num_epochs} epochs are done "
                     "(a larger --steps lengthens it)")

@@ -425,7 +425,8 @@ def check_fresh(out: str):
     foreign = sorted(name for name in os.listdir(out) if name not in LEFT_BEFORE_ANY_EPOCH and not name.endswith(".tmp"))
     if os.path.exists(os.path.join(out, CONFIG)):
         try:
-            written_by_jtroac = isinstance(read_config(out, option="--out").get("args"), dict)
+            saved = read_config(out, option="--out")
+            written_by_jtroac = "config" in saved and "agents" in saved
         except RunDirError:
             written_by_jtroac = False
         if not written_by_jtroac:
@@ -445,12 +446,41 @@ def saves_checkpoints(run_dir: str) -> bool:
     return bool(args.get("checkpoint_every") or (time_limit is not None and time_limit != math.inf))
 
 
+@contextlib.contextmanager
+def unreadable_refused(run_dir: str):
+    """A damaged checkpoint as one line that names it and says how to go on."""
+    from jtroac import checkpoint
+
+    try:
+        yield
+    except checkpoint.Unreadable as error:
+        raise RunDirError(f"--resume {run_dir}: {error}; if it is damaged, delete it to resume from the one "
+                          "before it") from None
+
+
 def check_continuable(run_dir: str):
-    """A run to continue needs a complete checkpoint, or to be one that saves them and stopped
-    before its first was complete: that one trains again from its start, as it would have."""
-    if not has_checkpoints(run_dir) and not saves_checkpoints(run_dir):
+    """A run to continue needs a complete checkpoint that kept the replay buffers, or to be one
+    that saves checkpoints and stopped before its first was complete: that one trains again from
+    its start, as it would have."""
+    with unreadable_refused(run_dir):
+        latest = latest_checkpoint(run_dir)
+    if latest is None and not saves_checkpoints(run_dir):
         raise RunDirError(f"--resume {run_dir}: the run saved no checkpoint (it ran with --checkpoint-every 0), "
                           "so it cannot continue")
+    if latest is not None and not latest[1]:
+        raise RunDirError(
+            f"--resume {run_dir}: its checkpoints were saved with --no-checkpoint-buffer, so the replay "
+            "buffers are gone and the run cannot continue exactly; evaluate it with python -m jtroac.evaluate")
+
+
+def check_run_dir(run_dir: str, config: Config, agents, resume: bool):
+    """What training asks of its run directory, before anything is compiled or written: a new
+    run lands on no other run's files; a resumed one is this config's run and can continue."""
+    if not resume:
+        check_fresh(run_dir)
+        return
+    check_resumable(run_dir, config, agents)
+    check_continuable(run_dir)
 
 
 # Fields a resumed run may change: a longer --steps continues the same run for more epochs.

@@ -39,11 +39,7 @@ def main(argv=None) -> int:
         config = cli.config(args, agents)
         loop.check_options(args.checkpoint_every, cli.time_limit_s(args), args.checkpoint_buffer)
         rundir.check_not_in_use(out, "--resume" if args.resume else "--out")
-        if args.resume:
-            rundir.check_resumable(args.resume, config, agents)
-            rundir.check_continuable(args.resume)
-        else:
-            rundir.check_fresh(out)
+        rundir.check_run_dir(out, config, agents, resume=bool(args.resume))
         sharding.check_one_out(given=args.out is not None or args.resume is not None)
         sharding.initialize_distributed()
         sharding.agent_sharding(len(agents))

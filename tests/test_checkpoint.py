@@ -121,6 +121,26 @@ def test_resume_with_a_different_config_names_the_fields_and_stops(small_run, ca
     assert "sac-seed0" not in err  # SAC ignores alpha: not a difference for it
 
 
+def test_the_python_api_checks_its_run_directory_as_the_command_line_does(small_run, tmp_path):
+    """train_agents neither overwrites a run nor resumes one under another config."""
+    from jtroac.config import ConfigError
+    from jtroac.rundir import config_of, read_config
+
+    run = shutil.copytree(small_run, tmp_path / "run")
+    config, agents = config_of(read_config(str(run)))
+    before = {name: (run / name).read_bytes() for name in ("config.json", "metrics.csv")}
+    with pytest.raises(ConfigError, match="^--out .* already holds a run with checkpoints: continue it with --resume"):
+        train(config, agents, run_dir=str(run), log=lambda line: None)
+    changed = [dataclasses.replace(a, hparams=dataclasses.replace(a.hparams, lr_critic=1e-2)) for a in agents]
+    with pytest.raises(ConfigError, match=r"^--resume .*: the config differs from the run.s: sac-seed0 --lr 0.0003 -> 0.01"):
+        train(config, changed, run_dir=str(run), resume=True, log=lambda line: None)
+    with pytest.raises(ConfigError, match=r"^--resume .*: the config differs from the run's: --batch-size 8 -> 4"):
+        train(dataclasses.replace(config, batch_size=4), agents, run_dir=str(run), resume=True, log=lambda line: None)
+    assert {name: (run / name).read_bytes() for name in before} == before
+    with pytest.raises(ConfigError, match="not a run directory"):
+        train(config, agents, run_dir=str(tmp_path / "none"), resume=True, log=lambda line: None)
+
+
 def test_resume_writes_into_its_own_directory_and_refuses_another_out(small_run, tmp_path, capsys):
     assert main(["--resume", str(small_run), "--out", str(tmp_path / "elsewhere")]) == 2
     assert capsys.readouterr().err.strip() == (
