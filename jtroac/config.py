@@ -10,7 +10,9 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
+import numbers
 import re
+import typing
 
 ALGOS = ("sac", "oac", "troac")
 BRAX_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoid")  # Brax's MJX versions
@@ -106,6 +108,19 @@ def physics_error(env: str, physics: str) -> str | None:
     return None
 
 
+def field_option(field: str) -> str:
+    """The option that sets a Config field, for messages."""
+    return {"total_steps": "--steps", "k_max": "--K (its largest for TROAC)"}.get(field, "--" + field.replace("_", "-"))
+
+
+def _is_integer(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Everything that sets a shape or a loop length, hence is static under jit. A field left
@@ -129,6 +144,7 @@ class Config:
     critics: int = 2  # members of the critic ensemble (the paper's twin critics: 2)
 
     def __post_init__(self):
+        self._check_types()
         derived = {
             "hidden": tuple(self.hidden),
             "buffer_size": min(1_000_000, self.total_steps) if self.buffer_size is None else self.buffer_size,
@@ -139,6 +155,26 @@ class Config:
         for name, value in derived.items():
             object.__setattr__(self, name, value)
         self._validate()
+
+    def _check_types(self):
+        """Each field of the type it is declared with (the Python API takes what the command line
+        would have parsed): a float where a shape is counted, or a string for a number, would
+        otherwise fail deep inside JAX, or be taken for True."""
+        hints = typing.get_type_hints(Config)
+        for field in dataclasses.fields(self):
+            value, hint = getattr(self, field.name), hints[field.name]
+            optional = type(None) in typing.get_args(hint)  # `int | None`: None takes the derived default
+            if value is None and optional:
+                continue
+            if typing.get_origin(hint) is tuple:
+                fits = isinstance(value, (tuple, list)) and all(_is_integer(w) for w in value)
+                wanted = "a sequence of integers"
+            else:
+                kind = typing.get_args(hint)[0] if optional else hint
+                fits = {int: _is_integer, float: _is_number, str: lambda v: isinstance(v, str),
+                        bool: lambda v: isinstance(v, bool)}[kind](value)
+                wanted = {int: "an integer", float: "a number", str: "a string", bool: "True or False"}[kind]
+            check(fits, f"{field_option(field.name)} must be {wanted}, got {value!r}")
 
     def _validate(self):
         error = env_error(self.env)
@@ -170,7 +206,7 @@ class Config:
               f"--critics must be an integer in [{MIN_CRITICS}, {MAX_CRITICS}] (an ensemble needs two members to "
               f"disagree), got {self.critics!r}")
         check(self.episode_length >= 1, f"--episode-length must be >= 1, got {self.episode_length}")
-        check(0 <= self.k_max <= MAX_K, f"--K must be at most {MAX_K} (the j histogram keeps K + 2 counts per agent), "
+        check(0 <= self.k_max <= MAX_K, f"--K must be in [0, {MAX_K}] (the j histogram keeps K + 2 counts per agent), "
               f"got {self.k_max}")
         for option, value in (("--steps", self.total_steps), ("--batch-size", self.batch_size),
                               ("--buffer-size", self.buffer_size), ("--episode-length", self.episode_length),
@@ -222,4 +258,7 @@ PRESETS = {
 def preset_config(name: str, **fields) -> Config:
     """The preset's Config, with `fields` given explicitly taking precedence."""
     check(name in PRESETS, f"--preset must be one of {', '.join(PRESETS)}, got {name!r}")
+    known = [field.name for field in dataclasses.fields(Config)]
+    unknown = [field for field in fields if field not in known]
+    check(not unknown, f"no such Config field: {', '.join(unknown)}; the fields: {', '.join(known)}")
     return Config(**{**PRESETS[name].config, **fields})

@@ -27,7 +27,7 @@ import os
 
 import numpy as np
 
-from jtroac.config import HISTOGRAM_BINS, RHO_EDGES, Config, ConfigError, group_of
+from jtroac.config import HISTOGRAM_BINS, RHO_EDGES, Config, ConfigError, field_option, group_of
 
 CONFIG, METRICS, HISTOGRAMS, LOCK = "config.json", "metrics.csv", "histograms.npz", ".lock"
 # Per-epoch arrays of every agent, stacked over epochs in histograms.npz.
@@ -487,11 +487,6 @@ def check_run_dir(run_dir: str, config: Config, agents, resume: bool):
 RESUMABLE_CHANGES = {"total_steps"}
 
 
-def config_option(field: str) -> str:
-    """The option that sets a Config field, for messages."""
-    return {"total_steps": "--steps", "k_max": "--K (its largest for TROAC)"}.get(field, "--" + field.replace("_", "-"))
-
-
 def check_resumable(run_dir: str, config: Config, agents):
     """Stops with the differing options when the run in run_dir was not made with this config."""
     from jtroac.hparams import HParams, option
@@ -504,7 +499,7 @@ def check_resumable(run_dir: str, config: Config, agents):
     for key, value in dataclasses.asdict(config).items():
         old = old_config[key]
         if key not in RESUMABLE_CHANGES and old != value:
-            differences.append(f"{config_option(key)} {old} -> {value}")
+            differences.append(f"{field_option(key)} {old} -> {value}")
     old_steps = saved["config"]["total_steps"]
     if config.total_steps < old_steps:
         differences.append(f"--steps {old_steps} -> {config.total_steps} (a resumed run may be lengthened, not cut)")

@@ -67,6 +67,38 @@ def test_a_config_that_cannot_run_is_refused_where_it_is_built(fields, message):
     assert message in str(error.value) and "\n" not in str(error.value)
 
 
+@pytest.mark.parametrize("fields, message", [
+    ({"num_envs": 4.0}, "--num-envs must be an integer, got 4.0"),
+    ({"num_envs": "abc"}, "--num-envs must be an integer, got 'abc'"),
+    ({"total_steps": None}, "--steps must be an integer, got None"),
+    ({"batch_size": True}, "--batch-size must be an integer, got True"),
+    ({"utd": "1"}, "--utd must be a number, got '1'"),
+    ({"hidden": 64}, "--hidden must be a sequence of integers, got 64"),
+    ({"hidden": (8.5,)}, "--hidden must be a sequence of integers, got (8.5,)"),
+    ({"env": None}, "--env must be a string, got None"),
+    ({"normalize_observations": "no"}, "--normalize-observations must be True or False, got 'no'"),
+    ({"k_max": 5.5}, "--K (its largest for TROAC) must be an integer, got 5.5"),
+    ({"k_max": -1}, "--K must be in [0, 1000]"),
+])
+def test_a_field_of_the_wrong_type_is_named_in_one_line(fields, message):
+    """What the Python API is handed, unparsed: a float shape would fail inside JAX, a string be True."""
+    with pytest.raises(ConfigError) as error:
+        Config(**fields)
+    assert str(error.value) == message or (message in str(error.value) and "\n" not in str(error.value))
+
+
+def test_fields_of_the_declared_types_pass_numpy_scalars_and_lists_included():
+    import numpy as np
+
+    config = Config(num_envs=np.int64(2), utd=np.float32(1.0), hidden=[8, 8], buffer_size=None)
+    assert config.hidden == (8, 8) and config.buffer_size == 1_000_000
+
+
+def test_a_preset_with_an_unknown_field_is_named_with_the_fields():
+    with pytest.raises(ConfigError, match="^no such Config field: foo; the fields: env, total_steps, "):
+        preset_config("brax-hopper", foo=1)
+
+
 def test_defaults_that_follow_other_fields_are_derived_once_built():
     config = Config(env="pendulum", total_steps=4000, warmup=100)
     assert config.buffer_size == 4000  # min(1e6, steps)
