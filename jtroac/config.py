@@ -113,11 +113,11 @@ def field_option(field: str) -> str:
     return {"total_steps": "--steps", "k_max": "--K (its largest for TROAC)"}.get(field, "--" + field.replace("_", "-"))
 
 
-def _is_integer(value) -> bool:
+def is_integer(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
-def _is_number(value) -> bool:
+def is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
@@ -167,11 +167,11 @@ class Config:
             if value is None and optional:
                 continue
             if typing.get_origin(hint) is tuple:
-                fits = isinstance(value, (tuple, list)) and all(_is_integer(w) for w in value)
+                fits = isinstance(value, (tuple, list)) and all(is_integer(w) for w in value)
                 wanted = "a sequence of integers"
             else:
                 kind = typing.get_args(hint)[0] if optional else hint
-                fits = {int: _is_integer, float: _is_number, str: lambda v: isinstance(v, str),
+                fits = {int: is_integer, float: is_number, str: lambda v: isinstance(v, str),
                         bool: lambda v: isinstance(v, bool)}[kind](value)
                 wanted = {int: "an integer", float: "a number", str: "a string", bool: "True or False"}[kind]
             check(fits, f"{field_option(field.name)} must be {wanted}, got {value!r}")

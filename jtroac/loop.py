@@ -21,13 +21,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jtroac import checkpoint
-from jtroac.config import Config, check
+from jtroac.config import Config, check, is_integer, is_number
 from jtroac.program import FINITE_STATE, compile_epoch
 from jtroac.progress import ProgressLine
 from jtroac.rundir import (RunDirError, RunWriter, cause, check_run_dir, checkpoint_dir, epoch_rows, latest_checkpoint,
                            owned, unreadable_refused)
 from jtroac.sharding import gather
-from jtroac.sweep import Agent
+from jtroac.sweep import Agent, check_fits
 
 
 class Diverged(RuntimeError):
@@ -75,8 +75,10 @@ def check_options(checkpoint_every: int, time_limit_s: float | None, checkpoint_
                   continued: str = "with --resume"):
     """The loop's own options. A run stopped by its time limit is continued from its checkpoint,
     which needs the buffers; `continued` says how the caller's runs are continued."""
-    check(checkpoint_every >= 0, f"--checkpoint-every must be >= 0, got {checkpoint_every}")
-    check(time_limit_s is None or time_limit_s > 0, f"--time-limit must be > 0 seconds, got {time_limit_s}")
+    check(is_integer(checkpoint_every) and checkpoint_every >= 0,
+          f"--checkpoint-every must be an integer >= 0, got {checkpoint_every!r}")
+    check(time_limit_s is None or (is_number(time_limit_s) and time_limit_s > 0),
+          f"--time-limit must be > 0 seconds, got {time_limit_s!r}")
     check(time_limit_s is None or checkpoint_buffer,
           f"--time-limit stops a run to be continued {continued}, which needs the replay buffers in the "
           "checkpoint: drop --no-checkpoint-buffer")
@@ -200,7 +202,12 @@ def train_agents(
             if hasattr(callback, "close"):
                 scope.callback(callback.close)
         check_options(checkpoint_every, time_limit_s, checkpoint_buffer)
+        check(isinstance(agents, (list, tuple)), f"agents must be a list of Agents (make_agents builds them), "
+              f"got {agents!r}")
         agents = list(agents)
+        check_fits(config, agents)
+        for callback in callbacks:
+            check(callable(callback), f"callbacks must be callables of an EpochRecord, got {callback!r}")
         # Several hosts share one run directory: the first alone owns and writes its files
         # (orbax's checkpoints take every process, each saving its own shards).
         if run_dir is not None and jax.process_index() == 0:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
-from jtroac.config import ALGOS, Config, check, group_of
+from jtroac.config import ALGOS, Config, check, group_of, is_integer, is_number
 from jtroac.hparams import HParams
 
 # Grid name -> HParams field(s) it sets. The names are the command line's options (`--K`, `--lr`).
@@ -65,14 +65,16 @@ def make_agents(algos=("troac",), seeds: int = 1, seed: int = 0, **grid) -> list
     """Every algorithm x grid point x seed as an Agent, validated. `grid` maps the names of GRID
     to a value or a tuple of values (`delta=(5.0, 23.53)`); agent i of a grid point has seed
     `seed + i`, so an agent draws the same random numbers alone or in a sweep."""
+    check(isinstance(algos, (str, tuple, list)), f"--algo must be one or more of {', '.join(ALGOS)}, got {algos!r}")
     algos = (algos,) if isinstance(algos, str) else tuple(algos)
     check(bool(algos), f"--algo needs at least one of {', '.join(ALGOS)}")
     for algo in algos:
-        check(algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)}, got {algo!r}")
+        check(isinstance(algo, str) and algo in ALGOS, f"--algo must be one or more of {', '.join(ALGOS)}, got {algo!r}")
     check(len(set(algos)) == len(algos), f"--algo lists an algorithm twice: {' '.join(algos)}")
-    check(seeds >= 1, f"--seeds must be >= 1, got {seeds}")
+    check(is_integer(seeds) and seeds >= 1, f"--seeds must be an integer >= 1, got {seeds!r}")
+    check(is_integer(seed), f"--seed must be an integer, got {seed!r}")
     check(0 <= seed and seed + seeds <= SEED_LIMIT,
-          f"--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got {seed}")
+          f"--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got --seed {seed} with --seeds {seeds}")
     unknown = sorted(set(grid) - set(GRID))
     check(not unknown, f"unknown grid option {', '.join(unknown)}: the grid options are {', '.join(GRID)}")
     values = {name: _values(name, grid[name]) for name in GRID if name in grid}
@@ -116,9 +118,12 @@ def _values(name: str, given) -> tuple:
     """A grid option's values as a tuple, each once, each printing apart in agent names."""
     vals = tuple(given) if isinstance(given, (tuple, list)) else (given,)
     check(bool(vals), f"{_option(name)} needs at least one value")
-    if name in CHOICES:
-        for v in vals:
-            check(v in CHOICES[name], f"{_option(name)} must be one or more of {', '.join(CHOICES[name])}, got {v!r}")
+    for v in vals:
+        if name in CHOICES:
+            check(isinstance(v, str) and v in CHOICES[name],
+                  f"{_option(name)} must be one or more of {', '.join(CHOICES[name])}, got {v!r}")
+        else:
+            check(is_number(v), f"{_option(name)} must be a number or a tuple of numbers, got {v!r}")
     labels = [f"{v:g}" if not isinstance(v, str) else v for v in vals]
     for i, label in enumerate(labels):  # agent names print values with :g (6 significant digits)
         check(label not in labels[:i], f"{_option(name)} lists values that name one agent "
@@ -136,7 +141,14 @@ def largest_k(agents: list[Agent]) -> int:
 
 
 def check_fits(config: Config, agents: list[Agent]):
-    """The agents can share config's program: the j histogram holds every searching agent's K."""
+    """The agents can share config's program: there is at least one, each is an Agent (make_agents
+    builds them) and has a name of its own, and the j histogram holds every searching agent's K."""
+    check(bool(agents), "no agents to train: make_agents builds them")
+    for agent in agents:
+        check(isinstance(agent, Agent), f"agents must be Agents (make_agents builds them), got {agent!r}")
+    names = [a.name for a in agents]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    check(not twice, f"agents must have names of their own, and these come twice: {', '.join(twice)}")
     needed = largest_k(agents)
     check(needed <= config.k_max or not any(bool(a.hparams.line_search) for a in agents),
           f"an agent's K ({needed}) exceeds config.k_max ({config.k_max}): the j histogram needs k_max >= K")

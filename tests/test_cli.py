@@ -81,7 +81,7 @@ def test_cli_writes_a_complete_run_directory(tmp_path, capsys, monkeypatch):
         (["--gamma", "0.9999999", "0.99999999"], "--gamma lists values that name one agent (0.9999999 and 0.99999999 "
                                               "both print as 1)"),
         (["--algo", "sac", "oac", "--delta", "5", "5"], "--delta lists values that name one agent (5.0 and 5.0"),
-        (["--seed", "-1"], "--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got -1"),
+        (["--seed", "-1"], "--seed must be in [0, 2**32 - --seeds] (seeds are 32-bit PRNG keys), got --seed -1 with --seeds 1"),
         (["--seed", "4294967295", "--seeds", "2"], "--seed must be in [0, 2**32 - --seeds]"),
         (["--K", "1001"], "--K must be at most 1000"),
         (["--steps", "4294967600", "--epoch-steps", "4294967600"], "--steps must be below 2**31"),

@@ -144,7 +144,7 @@ def test_bad_trainer_options_are_refused_before_any_run(tmp_path, capsys):
         "different epochs: repeat.py compares whole runs; drop it")
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--time-limit", "inf"]) == 0
     assert repeat.main(["--out", str(tmp_path), "--check", "--", *TINY, "--checkpoint-every", "-1"]) == 2
-    assert capsys.readouterr().err.strip() == "error: --checkpoint-every must be >= 0, got -1"
+    assert capsys.readouterr().err.strip() == "error: --checkpoint-every must be an integer >= 0, got -1"
     with pytest.raises(SystemExit):  # the trainer's options before --
         repeat.main(["--out", str(tmp_path), "--check", "--algo", "sac"])
     assert "(the trainer's options go after --)" in capsys.readouterr().err

@@ -38,7 +38,13 @@ def test_lr_grid_sets_all_three_rates_and_names_the_option():
     (lambda: make_agents(()), "--algo needs at least one of sac, oac, troac"),
     (lambda: make_agents(("sac", "ppo")), "--algo must be one or more of sac, oac, troac, got 'ppo'"),
     (lambda: make_agents(("sac", "sac")), "--algo lists an algorithm twice: sac sac"),
-    (lambda: make_agents("sac", seeds=0), "--seeds must be >= 1, got 0"),
+    (lambda: make_agents("sac", seeds=0), "--seeds must be an integer >= 1, got 0"),
+    (lambda: make_agents("sac", seeds=1.5), "--seeds must be an integer >= 1, got 1.5"),
+    (lambda: make_agents("sac", seed="0"), "--seed must be an integer, got '0'"),
+    (lambda: make_agents("sac", seeds=2**32 + 1), "got --seed 0 with --seeds 4294967297"),
+    (lambda: make_agents(None), "--algo must be one or more of sac, oac, troac, got None"),
+    (lambda: make_agents("oac", delta=None), "--delta must be a number or a tuple of numbers, got None"),
+    (lambda: make_agents("troac", delta_rule=[["adaptive"]]), "--delta-rule must be one or more of fixed, adaptive"),
     (lambda: make_agents("sac", seed=2**32), "--seed must be in [0, 2**32 - --seeds]"),
     (lambda: make_agents("oac", delta=()), "--delta needs at least one value"),
     (lambda: make_agents("oac", gamma=(0.9999999, 0.99999999)), "--gamma lists values that name one agent"),
@@ -48,6 +54,15 @@ def test_bad_sweeps_are_refused_in_one_line(call, message):
     with pytest.raises(ConfigError) as error:
         call()
     assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_agents_that_cannot_share_a_program_are_refused_in_one_line():
+    agents = make_agents("sac")
+    for bad, message in (([], "no agents to train"), (["sac"], "agents must be Agents (make_agents builds them), got 'sac'"),
+                         (agents + agents, "these come twice: sac-seed0")):
+        with pytest.raises(ConfigError) as error:
+            check_fits(Config(), bad)
+        assert message in str(error.value)
 
 
 def test_the_j_histogram_follows_the_largest_k_of_the_agents_that_search():
