@@ -16,7 +16,7 @@ from typing import NamedTuple, Optional
 
 import tyro
 
-from jtroac.config import GYMNASIUM_ENVS, INT32_LIMIT, ConfigError, check
+from jtroac.config import GYMNASIUM_ENVS, INT32_LIMIT, ConfigError, check, is_integer
 
 
 @dataclasses.dataclass
@@ -101,10 +101,12 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
     env = saved["config"]["env"]
     check(not gymnasium or env in GYMNASIUM_ENVS, f"--gymnasium rolls out in Gymnasium's own environment, which "
           f"jtroac offers for {', '.join(GYMNASIUM_ENVS)}; {run_dir} trained on {env}")
-    check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
+    check(is_integer(seed) and 0 <= seed < 2**32, f"--seed must be an integer in [0, 2**32) (a 32-bit PRNG key), "
+          f"got {seed!r}")
     changes = {}
     if episodes is not None:
-        check(1 <= episodes < INT32_LIMIT, f"--episodes must be >= 1 and below 2**31 (counted in int32), got {episodes}")
+        check(is_integer(episodes) and 1 <= episodes < INT32_LIMIT,
+              f"--episodes must be an integer >= 1 and below 2**31 (counted in int32), got {episodes!r}")
         changes["eval_episodes"] = episodes
     if physics is not None:
         changes["physics"] = physics

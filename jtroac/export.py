@@ -113,6 +113,7 @@ def check_out(out: str):
     """Refuses an --out that cannot be a file before the export's work, not after it."""
     from jtroac.rundir import file_in_the_way
 
+    check(isinstance(out, (str, os.PathLike)) and str(out).strip() != "", f"--out must name the file to write, got {out!r}")
     check(not os.path.isdir(out), f"--out {out}: is a directory; name the file to write")
     blocking = file_in_the_way(os.path.dirname(os.path.abspath(out)))
     check(blocking is None, f"--out {out}: {blocking} is a file, not a directory")

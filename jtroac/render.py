@@ -23,7 +23,7 @@ from typing import NamedTuple, Optional
 
 import tyro
 
-from jtroac.config import DMC_PREFIX, INT32_LIMIT, MJX_ENVS, ConfigError, check
+from jtroac.config import DMC_PREFIX, INT32_LIMIT, MJX_ENVS, ConfigError, check, is_integer
 
 FORMATS = (".mp4", ".gif")
 MAX_SIDE = 8192  # pixels: beyond what offscreen OpenGL buffers commonly allow
@@ -112,6 +112,9 @@ def render_policy(run_dir: str, out: str, agent: str | None = None, episodes: in
 
 def check_options(out, episodes, seed, width, height, max_steps):
     """The options that need no run, checked before anything is read or compiled."""
+    from jtroac.rundir import file_in_the_way
+
+    check(isinstance(out, (str, os.PathLike)), f"--out must name a {' or '.join(FORMATS)} file, got {out!r}")
     suffix = os.path.splitext(out)[1].lower()
     check(suffix in FORMATS, f"--out must name a {' or '.join(FORMATS)} file, got {out!r}")
     # the render extra's packages, looked for before the policy loads and compiles
@@ -119,17 +122,22 @@ def check_options(out, episodes, seed, width, height, max_steps):
     missing = [name for name in needed if importlib.util.find_spec(name) is None]
     check(not missing, f"--out {out} needs {', '.join(missing)}: pip install \"jtroac[render]\"")
     directory = os.path.dirname(os.path.abspath(out))
+    blocking = file_in_the_way(directory)
+    check(blocking is None, f"--out {out}: {blocking} is a file, not a directory")
     check(os.path.isdir(directory), f"--out {out}: the directory {directory} does not exist")
     check(not os.path.isdir(out), f"--out {out} is a directory")
     check(os.access(directory, os.W_OK), f"--out {out}: the directory {directory} cannot be written")
-    check(1 <= episodes < INT32_LIMIT, f"--episodes must be >= 1 and below 2**31, got {episodes}")
-    check(0 <= seed < 2**32, f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {seed}")
+    check(is_integer(episodes) and 1 <= episodes < INT32_LIMIT,
+          f"--episodes must be an integer >= 1 and below 2**31, got {episodes!r}")
+    check(is_integer(seed) and 0 <= seed < 2**32, f"--seed must be an integer in [0, 2**32) (a 32-bit PRNG key), "
+          f"got {seed!r}")
     for option, side in (("--width", width), ("--height", height)):
-        check(1 <= side <= MAX_SIDE, f"{option} must be in [1, {MAX_SIDE}] pixels, got {side}")
+        check(is_integer(side) and 1 <= side <= MAX_SIDE, f"{option} must be an integer in [1, {MAX_SIDE}] pixels, "
+              f"got {side!r}")
         # H.264 in yuv420p stores colour at half resolution: odd sides do not encode
         check(suffix != ".mp4" or side % 2 == 0, f"{option} must be even for an .mp4 (H.264), got {side}")
-    check(max_steps is None or 1 <= max_steps < INT32_LIMIT,
-          f"--max-steps must be >= 1 and below 2**31, got {max_steps}")
+    check(max_steps is None or (is_integer(max_steps) and 1 <= max_steps < INT32_LIMIT),
+          f"--max-steps must be an integer >= 1 and below 2**31, got {max_steps!r}")
 
 
 def chosen_agent(run_dir: str, saved: dict, agent: str | None) -> tuple[str, int]:

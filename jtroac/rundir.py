@@ -249,6 +249,8 @@ class RunWriter:
 
 def read_config(run_dir: str, option: str = "--resume") -> dict:
     """config.json of a run made by jtroac's trainer; errors name the directory as `option` gave it."""
+    if not isinstance(run_dir, (str, os.PathLike)) or str(run_dir).strip() == "":
+        raise RunDirError(f"{option} must name a run directory, got {run_dir!r}")
     path = os.path.join(run_dir, CONFIG)
     if not os.path.exists(path):
         raise RunDirError(f"{option} {run_dir}: not a run directory (no {CONFIG})")

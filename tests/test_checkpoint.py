@@ -274,6 +274,19 @@ def test_evaluate_names_a_damaged_latest_checkpoint_in_one_line(small_run, tmp_p
     assert evaluate_main([str(run), "--episodes", "1"]) == 0
 
 
+def test_evaluate_run_names_values_of_the_wrong_type_in_one_line(small_run):
+    from jtroac.config import ConfigError
+
+    for kwargs, message in (({"episodes": 2.5}, "--episodes must be an integer >= 1 and below 2**31"),
+                            ({"seed": 1.5}, "--seed must be an integer in [0, 2**32)"),
+                            ({"seed": None}, "--seed must be an integer in [0, 2**32)")):
+        with pytest.raises(ConfigError) as error:
+            evaluate(str(small_run), **kwargs)
+        assert message in str(error.value)
+    with pytest.raises(ConfigError, match="^RUN_DIR must name a run directory, got None"):
+        evaluate(None)
+
+
 def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(small_run, capsys, monkeypatch):
     import jtroac.envs
     import jtroac.train
@@ -283,9 +296,9 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
         (["--physics", "slow"], "--physics must be one of brax, fast, got 'slow'"),
         (["--physics", "fast"], "--physics fast sets MJX's solver, and pendulum has none: only --physics brax "
                                 "applies to it"),
-        (["--episodes", "0"], "--episodes must be >= 1 and below 2**31 (counted in int32), got 0"),
-        (["--episodes", str(2**31)], f"--episodes must be >= 1 and below 2**31 (counted in int32), got {2**31}"),
-        (["--seed", str(2**64)], f"--seed must be in [0, 2**32) (a 32-bit PRNG key), got {2**64}"),
+        (["--episodes", "0"], "--episodes must be an integer >= 1 and below 2**31 (counted in int32), got 0"),
+        (["--episodes", str(2**31)], f"--episodes must be an integer >= 1 and below 2**31 (counted in int32), got {2**31}"),
+        (["--seed", str(2**64)], f"--seed must be an integer in [0, 2**32) (a 32-bit PRNG key), got {2**64}"),
     ]:
         assert evaluate_main([str(small_run), *options]) == 2
         assert capsys.readouterr().err.strip() == f"error: {message}"

@@ -181,3 +181,12 @@ def test_the_command_line_reports_errors_without_a_traceback(tmp_path):
                           capture_output=True, text=True)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr == f"error: RUN_DIR {tmp_path}: not a run directory (no config.json)\n"
+
+
+def test_the_python_api_names_an_out_that_is_no_path(tmp_path):
+    from jtroac.config import ConfigError
+    from jtroac.export import export_policy
+
+    for out in (None, ""):
+        with pytest.raises(ConfigError, match="^--out must name the file to write, got "):
+            export_policy(str(tmp_path), out, format="jax")

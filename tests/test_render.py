@@ -15,7 +15,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from jtroac.config import MJX_ENVS
+from jtroac.config import MJX_ENVS, ConfigError
 from jtroac.render import main as render_main
 
 STEPS, WIDTH, HEIGHT = 6, 162, 98  # even sides, neither a multiple of 16: written as given
@@ -195,9 +195,9 @@ def test_bad_paths_and_options_are_refused_in_one_line(hopper_run, tmp_path, cap
     assert error_of(capsys, run, "--out", tmp_path / "x.mp4", "--width", 81) == (
         "error: --width must be even for an .mp4 (H.264), got 81")
     assert error_of(capsys, run, "--out", tmp_path / "x.mp4", "--max-steps", 0) == (
-        "error: --max-steps must be >= 1 and below 2**31, got 0")
+        "error: --max-steps must be an integer >= 1 and below 2**31, got 0")
     assert error_of(capsys, run, "--out", tmp_path / "x.mp4", "--episodes", 0) == (
-        "error: --episodes must be >= 1 and below 2**31, got 0")
+        "error: --episodes must be an integer >= 1 and below 2**31, got 0")
 
 
 def test_a_run_without_a_checkpoint_is_refused_in_one_line(hopper_run, tmp_path, capsys):
@@ -207,3 +207,19 @@ def test_a_run_without_a_checkpoint_is_refused_in_one_line(hopper_run, tmp_path,
     shutil.copytree(hopper_run, run, ignore=shutil.ignore_patterns("checkpoints"))
     error = error_of(capsys, run, "--out", tmp_path / "x.mp4", "--agent", "sac-seed0")
     assert error.startswith(f"error: RUN_DIR {run}: no checkpoint in "), error
+
+
+def test_the_python_api_names_values_of_the_wrong_type_before_reading_the_run(tmp_path):
+    from jtroac.render import render_policy
+
+    out = str(tmp_path / "x.mp4")
+    (tmp_path / "afile").write_text("")
+    for kwargs, message in (({"episodes": 1.5}, "--episodes must be an integer >= 1 and below 2**31, got 1.5"),
+                            ({"seed": "1"}, "--seed must be an integer in [0, 2**32) (a 32-bit PRNG key), got '1'"),
+                            ({"width": 64.0}, "--width must be an integer in [1, 8192] pixels, got 64.0"),
+                            ({"max_steps": 1.5}, "--max-steps must be an integer >= 1 and below 2**31, got 1.5"),
+                            ({"out": None}, "--out must name a .mp4 or .gif file, got None"),
+                            ({"out": str(tmp_path / "afile" / "v.mp4")}, f"{tmp_path / 'afile'} is a file, not a directory")):
+        with pytest.raises(ConfigError) as error:
+            render_policy(str(tmp_path / "no-run"), **{"out": out, **kwargs})
+        assert message in str(error.value), (kwargs, str(error.value))
