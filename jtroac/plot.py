@@ -297,8 +297,30 @@ def save(fig, out: str, name: str) -> str:
     return path
 
 
-def plot_all(run_dirs: list[str], out: str) -> list[str]:
-    return plot_runs([read_run(d) for d in run_dirs], out)
+def plot_all(run_dirs, out: str | None = None) -> list[str]:
+    """Draws the figures of one or more run directories into `out` (None: the one run's
+    figures/); returns the paths written. A RunDirError (one line) for runs or an `out` that
+    cannot be used, before any figure is drawn."""
+    if isinstance(run_dirs, (str, os.PathLike)):
+        run_dirs = [run_dirs]
+    run_dirs = [os.fspath(d) for d in run_dirs]
+    if not run_dirs:
+        raise RunDirError("give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]")
+    if out is None and len(run_dirs) > 1:
+        raise RunDirError("--out is needed with several run directories: name one folder for their figures")
+    real = [os.path.realpath(d) for d in run_dirs]
+    twice = [d for i, d in enumerate(run_dirs) if real[i] in real[:i]]
+    if twice:  # its agents would count twice in every mean and band
+        raise RunDirError(f"RUN_DIR {twice[0]} is given twice: give each run once")
+    out = figures_dir(run_dirs[0]) if out is None else out
+    if not isinstance(out, (str, os.PathLike)) or not os.fspath(out).strip():
+        raise RunDirError(f"--out must name a directory for the figures, got {out!r}")
+    existing = file_in_the_way(out)
+    if existing is not None:
+        raise RunDirError(f"--out {out}: {existing} is a file, not a directory for the figures")
+    runs = [read_run(d) for d in run_dirs]
+    check_writable(out, "--out")  # before any figure is drawn
+    return plot_runs(runs, out)
 
 
 def plot_runs(runs: list[Run], out: str) -> list[str]:
@@ -323,22 +345,11 @@ class Args:
 def main(argv=None) -> int:
     args = tyro.cli(Args, args=argv, prog="python -m jtroac.plot")
     try:
-        if not args.run_dirs:
-            raise RunDirError("give one or more run directories: python -m jtroac.plot RUN_DIR [RUN_DIR ...]")
-        if args.out is None and len(args.run_dirs) > 1:
-            raise RunDirError("--out is needed with several run directories: name one folder for their figures")
-        out = figures_dir(args.run_dirs[0]) if args.out is None else args.out
-        if not out.strip():
-            raise RunDirError(f"--out must name a directory for the figures, got {out!r}")
-        existing = file_in_the_way(out)
-        if existing is not None:
-            raise RunDirError(f"--out {out}: {existing} is a file, not a directory for the figures")
-        runs = [read_run(d) for d in args.run_dirs]
-        check_writable(out, "--out")  # before any figure is drawn
+        paths = plot_all(args.run_dirs, args.out)
     except RunDirError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    for path in plot_runs(runs, out):
+    for path in paths:
         print(path)
     return 0
 

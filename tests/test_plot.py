@@ -99,6 +99,25 @@ def test_plot_refuses_a_damaged_run_or_a_file_as_out_in_one_line(run_dir, tmp_pa
     assert not (tmp_path / "f").exists()
 
 
+def test_plot_all_checks_what_the_command_line_checks_and_takes_one_run_as_a_path(run_dir, tmp_path, capsys):
+    from jtroac.plot import plot_all
+    from jtroac.rundir import RunDirError
+
+    with pytest.raises(RunDirError, match="^give one or more run directories"):
+        plot_all([], str(tmp_path / "f"))
+    with pytest.raises(RunDirError, match="is given twice: give each run once"):
+        plot_all([run_dir, str(run_dir) + "/"], str(tmp_path / "f"))
+    assert plot_main([str(run_dir), str(run_dir), "--out", str(tmp_path / "f")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: RUN_DIR {run_dir} is given twice: give each run once"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(RunDirError, match="is a file, not a directory for the figures"):
+        plot_all([run_dir], str(tmp_path / "file"))
+    with pytest.raises(RunDirError, match="^--out is needed with several run directories"):
+        plot_all([run_dir, tmp_path])
+    assert not (tmp_path / "f").exists()
+    assert plot_all(str(run_dir), str(tmp_path / "g"))  # one run as a plain path
+
+
 def test_plot_refuses_run_files_that_hold_not_what_the_figures_need(run_dir, tmp_path, capsys):
     header = (run_dir / "metrics.csv").read_text().splitlines()[0]
     without_returns = pd.read_csv(run_dir / "metrics.csv").drop(columns=["eval_return"])
