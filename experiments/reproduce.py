@@ -275,8 +275,10 @@ OWN_TRAINER_OPTIONS = ("--algo", "--env", "--out", "--resume")  # --algos and --
 
 def check_options(args, envs: list[str]):
     """This script's own options, and the trainer options it passes on, validated."""
-    if not envs:
+    if not any(envs):
         raise jtroac.ConfigError(f"--envs needs at least one environment, got {args.envs!r}")
+    if not all(envs):
+        raise jtroac.ConfigError(f"--envs lists an empty name (two commas, or one at an end): {args.envs!r}")
     for i, env in enumerate(envs):
         if env in envs[:i]:
             raise jtroac.ConfigError(f"--envs lists {env} twice: {args.envs!r}")
@@ -286,6 +288,15 @@ def check_options(args, envs: list[str]):
                                  f"got {args.algos!r}")
     if args.time_limit is not None and not args.time_limit > 0:
         raise jtroac.ConfigError(f"--time-limit must be > 0 seconds, got {args.time_limit}")
+    if not args.out.strip():
+        raise jtroac.ConfigError(f"--out must name a directory for the runs, got {args.out!r}")
+    jtroac.rundir.check_not_a_file(args.out, "--out")
+    if not args.results.strip():
+        raise jtroac.ConfigError(f"--results must name the markdown file to write, got {args.results!r}")
+    # the figures go into figures/ beside the results file
+    blocking = jtroac.rundir.file_in_the_way(os.path.dirname(os.path.abspath(args.results)))
+    if blocking is not None:
+        raise jtroac.ConfigError(f"--results {args.results}: {blocking} is a file, not a directory")
     if os.path.isdir(args.results):
         raise jtroac.ConfigError(f"--results {args.results} is a directory: give the markdown file to write")
     if os.path.exists(args.results) and not written_by_this_script(args.results):
@@ -346,7 +357,7 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    envs = [e.strip() for e in args.envs.split(",") if e.strip()]
+    envs = [e.strip() for e in args.envs.split(",")]
     try:
         check_options(args, envs)
     except jtroac.ConfigError as error:

@@ -157,9 +157,17 @@ def test_reproduce_refuses_a_time_limit_it_could_not_continue_from(tmp_path, cap
      (["--algo", "sac", "oac"], "--algo is this script's to set"),
      (["--resume", "x"], "--resume is this script's to set"),
      (["--algos", "sac,ppo"], "--algos must list each of sac, oac, troac at most once, comma-separated, got 'sac,ppo'"),
-     (["--algos", "oac,oac"], "--algos must list each of sac, oac, troac at most once")],
+     (["--algos", "oac,oac"], "--algos must list each of sac, oac, troac at most once"),
+     (["--envs", "pendulum,,hopper"], "--envs lists an empty name (two commas, or one at an end)"),
+     (["--results", ""], "--results must name the markdown file to write, got ''"),
+     (["--results", "{file}/x.md"], "--results {file}/x.md: {file} is a file, not a directory"),
+     (["--out", "{file}"], "--out {file}: {file} is a file, not a directory"),
+     (["--out", " "], "--out must name a directory for the runs, got ' '")],
 )
 def test_reproduce_refuses_its_bad_options_in_one_line_before_any_run(tmp_path, capsys, options, message):
+    file = tmp_path / "afile"  # where an option names a file in the way
+    file.write_text("")
+    options, message = [o.format(file=file) for o in options], message.format(file=file)
     argv = ["--envs", "pendulum", "--steps", "600", "--epoch-steps", "200", "--out", str(tmp_path / "runs"), *options]
     for extra in (["--check"], []):
         assert reproduce.main(argv + extra) == 2
