@@ -724,27 +724,30 @@ def main(argv=None):
     parser.add_argument("--out", default="bench-out")
     parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid), run nothing")
     args = parser.parse_args(argv)
-    parts = [p for p in args.parts.split(",") if p]
-    unknown = sorted(set(parts) - set(PARTS))
-    if unknown:
-        parser.error(f"--parts: unknown {', '.join(unknown)}; choose from {', '.join(PARTS)}")
+
+    def choices_of(option, value, choices):
+        """A comma-separated option's entries, each one of `choices`, each once."""
+        chosen = value.split(",")
+        unknown = [repr(c) if not c else c for c in dict.fromkeys(chosen) if c not in choices]
+        if unknown:
+            parser.error(f"{option}: unknown {', '.join(unknown)}; choose from {', '.join(choices)}")
+        twice = [c for i, c in enumerate(chosen) if c in chosen[:i]]
+        if twice:
+            parser.error(f"{option} lists {twice[0]} twice: give each once")
+        return chosen
+
+    parts = choices_of("--parts", args.parts, PARTS)
     needs_mjx = [p for p in parts if p in MJX_PARTS]
     if needs_mjx and args.env not in jtroac.config.MJX_ENVS:
         parser.error(f"--env {args.env}: parts {', '.join(needs_mjx)} run Brax's trainer or MJX's solver settings; "
                      f"choose --env from {', '.join(jtroac.config.MJX_ENVS)}")
 
-    def choices_of(option, value, choices):
-        chosen = [r for r in value.split(",") if r]
-        unknown = sorted(set(chosen) - set(choices))
-        if unknown or not chosen:
-            parser.error(f"{option}: unknown {', '.join(unknown) or 'none given'}; choose from {', '.join(choices)}")
-        return chosen
-
     profile_regimes = choices_of("--profile-regimes", args.profile_regimes, PROFILE_REGIMES)
     xla_regimes = choices_of("--xla-regimes", args.xla_regimes, XLA_REGIMES)
     algos = choices_of("--algos", args.algos, jtroac.ALGOS)  # before the Brax run that comes first, not after it
     impl_envs = choices_of("--impl-envs", args.impl_envs, jtroac.config.BRAX_ENVS)
-    for option, value in (("--learner-agents", args.learner_agents), ("--learner-batches", args.learner_batches)):
+    for option, value in (("--learner-agents", args.learner_agents), ("--learner-batches", args.learner_batches),
+                          ("--twin-batches", args.twin_batches)):
         if not re.fullmatch(r"[1-9]\d*(,[1-9]\d*)*", value):
             parser.error(f"{option}: comma-separated whole numbers >= 1, got {value!r}")
     if "impls" in parts:
@@ -752,16 +755,31 @@ def main(argv=None):
 
         if not mjx_warp.WARP_INSTALLED:
             parser.error("--parts impls: MJX's warp implementation needs warp-lang: pip install \"mujoco-mjx[warp]\"")
+    if args.sweep_envs < 1:
+        parser.error(f"--sweep-envs must be >= 1, got {args.sweep_envs}")
+    try:
+        jtroac.rundir.check_not_a_file(args.out)
+    except jtroac.ConfigError as error:
+        parser.error(str(error))
     brax_like = hopper_settings()  # jtroac's side of Brax's hopper settings, checked before anything runs
+    brax_paper = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
+                      reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
+    paper = dict(jtroac_settings(brax_paper), epochs=2)
+    # the trainer's own checks of the runs the parts time, before any part runs
+    runs = [("--paper-epoch-steps", args.paper_epoch_steps, paper, {"paper", "sweep", "xla", "profile"}),
+            ("--epoch-steps", args.epoch_steps, brax_like, {"brax", "fast", "xla", "profile"})]
+    for option, epoch_steps, settings, used_by in runs:
+        if used_by & set(parts):
+            try:
+                jtroac_args(args.env, "sac", 1, **dict(settings, epoch_steps=epoch_steps))
+            except jtroac.ConfigError as error:
+                parser.error(f"{option} {epoch_steps}: {error}")
     if args.check:
         return 0
     os.makedirs(args.out, exist_ok=True)
     results, baselines = [], {}
     device = str(jax.devices()[0].device_kind)
     algos = sorted(algos, key=lambda a: a != "sac")  # SAC first: the others' baseline
-    brax_paper = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
-                      reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
-    paper = dict(jtroac_settings(brax_paper), epochs=2)
 
     def rate(result):  # what a ratio compares: env steps/s, or for the learner alone gradient steps/s
         return result.get("env_steps_per_s", result.get("gradient_steps_per_s"))

@@ -190,10 +190,10 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
         return {"part": f"jtroac {algos} x{seeds} {label}", "env_steps_per_s": 150.0 if faster else 100.0}
 
     monkeypatch.setattr(bench, "jtroac_run", fake_run)
-    bench.main(["--parts", "xla", "--env", "pendulum", "--paper-epoch-steps", "10", "--epoch-steps", "256",
+    bench.main(["--parts", "xla", "--env", "pendulum", "--paper-epoch-steps", "10", "--epoch-steps", "2816",
                 "--out", str(tmp_path)])
     variants = list(bench.XLA_VARIANTS.values())
-    runs = [("sac", 1, 10), ("sac,oac,troac", 5, 10), ("sac", 1, 256)]  # paper regime, sweep, Brax's settings
+    runs = [("sac", 1, 10), ("sac,oac,troac", 5, 10), ("sac", 1, 2816)]  # paper regime, sweep, Brax's settings
     assert calls == [(algos, seeds, variant, steps) for algos, seeds, steps in runs for variant in variants]
     results = json.load(open(tmp_path / "bench.json"))
     others = [r for r in results if r["compiler_options"] != variants[0]]  # each set against its regime's first
@@ -234,7 +234,12 @@ def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path,
     (["--parts", "speed"], "--parts: unknown speed; choose from paper, sweep"),
     (["--env", "cartpole"], "argument --env: invalid choice: 'cartpole'"),
     (["--xla-regimes", "paper,fast"], "--xla-regimes: unknown fast; choose from paper, sweep, brax"),
-    (["--profile-regimes", ","], "--profile-regimes: unknown none given; choose from paper, brax"),
+    (["--profile-regimes", ","], "--profile-regimes: unknown ''; choose from paper, brax"),
+    (["--parts", "paper,paper"], "--parts lists paper twice: give each once"),
+    (["--twin-batches", "0,-1"], "--twin-batches: comma-separated whole numbers >= 1, got '0,-1'"),
+    (["--paper-epoch-steps", "0"], "--paper-epoch-steps 0: --steps must be > 0, got 0"),
+    (["--epoch-steps", "100"], "--epoch-steps 100: --steps must be at least --warmup (8192), got 300"),
+    (["--sweep-envs", "0"], "--sweep-envs must be >= 1, got 0"),
     (["--algos", "sac,toac"], "--algos: unknown toac; choose from sac, oac, troac"),
     (["--impl-envs", "hopper,pendulum"], "--impl-envs: unknown pendulum; choose from hopper, halfcheetah, ant"),
     (["--learner-agents", "1,0"], "--learner-agents: comma-separated whole numbers >= 1, got '1,0'"),
