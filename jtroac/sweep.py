@@ -124,6 +124,8 @@ def _values(name: str, given) -> tuple:
                   f"{_option(name)} must be one or more of {', '.join(CHOICES[name])}, got {v!r}")
         else:
             check(is_number(v), f"{_option(name)} must be a number or a tuple of numbers, got {v!r}")
+    twice = [v for i, v in enumerate(vals) if isinstance(v, str) and v in vals[:i]]
+    check(not twice, f"{_option(name)} lists {twice[0] if twice else ''} twice: give each choice once")
     labels = [f"{v:g}" if not isinstance(v, str) else v for v in vals]
     for i, label in enumerate(labels):  # agent names print values with :g (6 significant digits)
         check(label not in labels[:i], f"{_option(name)} lists values that name one agent "

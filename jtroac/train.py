@@ -40,6 +40,7 @@ def main(argv=None) -> int:
         loop.check_options(args.checkpoint_every, cli.time_limit_s(args), args.checkpoint_buffer)
         rundir.check_not_in_use(out, "--resume" if args.resume else "--out")
         rundir.check_run_dir(out, config, agents, resume=bool(args.resume))
+        rundir.check_writable(out, "--resume" if args.resume else "--out")
         sharding.check_one_out(given=args.out is not None or args.resume is not None)
         sharding.initialize_distributed()
         sharding.agent_sharding(len(agents))

@@ -44,6 +44,7 @@ def test_lr_grid_sets_all_three_rates_and_names_the_option():
     (lambda: make_agents("sac", seeds=2**32 + 1), "got --seed 0 with --seeds 4294967297"),
     (lambda: make_agents(None), "--algo must be one or more of sac, oac, troac, got None"),
     (lambda: make_agents("oac", delta=None), "--delta must be a number or a tuple of numbers, got None"),
+    (lambda: make_agents("troac", targets=("shared", "shared")), "--targets lists shared twice: give each choice once"),
     (lambda: make_agents("troac", delta_rule=[["adaptive"]]), "--delta-rule must be one or more of fixed, adaptive"),
     (lambda: make_agents("sac", seed=2**32), "--seed must be in [0, 2**32 - --seeds]"),
     (lambda: make_agents("oac", delta=()), "--delta needs at least one value"),
