@@ -202,7 +202,7 @@ class Config:
               f"--buffer-size must be at least --num-envs ({self.num_envs}), got {self.buffer_size}")
         check(self.eval_episodes >= 1, f"--eval-episodes must be >= 1, got {self.eval_episodes}")
         check(bool(self.hidden) and all(w >= 1 for w in self.hidden), f"--hidden must be positive widths, got {self.hidden}")
-        check(isinstance(self.critics, int) and MIN_CRITICS <= self.critics <= MAX_CRITICS,
+        check(MIN_CRITICS <= self.critics <= MAX_CRITICS,
               f"--critics must be an integer in [{MIN_CRITICS}, {MAX_CRITICS}] (an ensemble needs two members to "
               f"disagree), got {self.critics!r}")
         check(self.episode_length >= 1, f"--episode-length must be >= 1, got {self.episode_length}")
