@@ -183,6 +183,12 @@ class Config:
         check(error is None, error)
         check(self.matmul_precision in MATMUL_PRECISIONS, f"--matmul-precision must be one of "
               f"{', '.join(MATMUL_PRECISIONS)}, got {self.matmul_precision!r}")
+        # first: a count past int32 would be blamed on a default it outgrows
+        for option, value in (("--steps", self.total_steps), ("--num-envs", self.num_envs),
+                              ("--epoch-steps", self.epoch_steps), ("--batch-size", self.batch_size),
+                              ("--buffer-size", self.buffer_size), ("--episode-length", self.episode_length),
+                              ("--eval-episodes", self.eval_episodes)):
+            check(value < INT32_LIMIT, f"{option} must be below 2**31 (the trainer counts in int32), got {value}")
         check(self.num_envs >= 1, f"--num-envs must be >= 1, got {self.num_envs}")
         check(0 < self.utd < math.inf, f"--utd must be a finite number > 0, got {self.utd:g}")
         updates = self.num_envs * self.utd
@@ -208,10 +214,6 @@ class Config:
         check(self.episode_length >= 1, f"--episode-length must be >= 1, got {self.episode_length}")
         check(0 <= self.k_max <= MAX_K, f"--K must be in [0, {MAX_K}] (the j histogram keeps K + 2 counts per agent), "
               f"got {self.k_max}")
-        for option, value in (("--steps", self.total_steps), ("--batch-size", self.batch_size),
-                              ("--buffer-size", self.buffer_size), ("--episode-length", self.episode_length),
-                              ("--eval-episodes", self.eval_episodes)):
-            check(value < INT32_LIMIT, f"{option} must be below 2**31 (the trainer counts in int32), got {value}")
 
     @property
     def updates_per_step(self) -> int:
