@@ -9,14 +9,16 @@ every combination times every seed is one agent of the same compiled program.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import math
 import os
 import sys
 import time
 from typing import Optional
 
-from jtroac.config import PRESETS, Config, check
+from jtroac.config import PRESETS, Config, ConfigError, check
 
 
 @dataclasses.dataclass
@@ -163,18 +165,50 @@ def saved_args(run_dir: str) -> Args:
     return Args(**saved)
 
 
+def parse_options(cls, argv, prog: str, **kwargs):
+    """tyro.cli(cls), with a usage error (a value that does not parse, an unknown option) as one
+    ConfigError line: tyro draws it as a box of several lines, with the option's help."""
+    import tyro
+
+    drawn = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(drawn):
+            parsed = tyro.cli(cls, args=argv, prog=prog, **kwargs)
+    except SystemExit as stop:
+        if stop.code in (0, None):  # --help
+            sys.stderr.write(drawn.getvalue())
+            raise
+        raise ConfigError(f"{boxed_message(drawn.getvalue())} ({prog} --help lists the options)") from None
+    sys.stderr.write(drawn.getvalue())  # warnings, if any, as they were
+    return parsed
+
+
+def boxed_message(text: str) -> str:
+    """The message of tyro's error box: the lines between its title (its first line) and its
+    first rule, as one. The box is drawn in box characters on a terminal, in dashes elsewhere."""
+    rule = set("─━-=+╭╮╰╯ ")
+    lines = [line.strip().strip("│|").strip() for line in text.splitlines()]
+    lines = [line for line in lines if line]
+    body = []
+    for line in lines[1:]:
+        if set(line) <= rule:
+            if body:
+                break
+            continue  # the rule under the title, where the box is drawn in dashes
+        body.append(line)
+    return " ".join(body) or text.strip()
+
+
 def parse(argv=None) -> Args:
     """The options. Defaults are the preset's; with --resume DIR, the options not given on the
     command line are DIR's own."""
-    import tyro
-
     argv = sys.argv[1:] if argv is None else list(argv)
-    first = tyro.cli(Args, args=argv, prog=PROG)  # what --resume and --preset say, and --help
+    first = parse_options(Args, argv, PROG)  # what --resume and --preset say, and --help
     if first.resume is None:
         default = preset_args(first.preset)
     else:
         default = saved_args(first.resume)
-    args = tyro.cli(Args, args=argv, default=default, prog=PROG)
+    args = parse_options(Args, argv, PROG, default=default)
     if args.resume is not None:
         check(os.path.realpath(args.out) == os.path.realpath(args.resume),
               f"--out {args.out} with --resume {args.resume}: a resumed run continues in its own directory; drop --out")

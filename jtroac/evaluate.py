@@ -16,6 +16,7 @@ from typing import NamedTuple, Optional
 
 import tyro
 
+from jtroac.cli import parse_options
 from jtroac.config import GYMNASIUM_ENVS, INT32_LIMIT, ConfigError, check, is_integer
 
 
@@ -163,8 +164,8 @@ def in_gymnasium(program, policy, config, names: list[str], seed: int = 12345) -
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv, prog="python -m jtroac.evaluate")
     try:
+        args = parse_options(Args, argv, "python -m jtroac.evaluate")
         returns, step, theirs = evaluate_run(args.run_dir, args.episodes, args.seed, args.physics, args.gymnasium)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -19,6 +19,7 @@ from typing import NamedTuple, Optional
 
 import tyro
 
+from jtroac.cli import parse_options
 from jtroac.config import ConfigError, check
 
 FORMATS = ("onnx", "jax")
@@ -134,8 +135,8 @@ def write_file(out: str, data: bytes):
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv, prog="python -m jtroac.export")
     try:
+        args = parse_options(Args, argv, "python -m jtroac.export")
         written = write_policy(args.run_dir, args.out, args.format, args.agent)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)

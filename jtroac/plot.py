@@ -36,7 +36,8 @@ import pandas as pd  # noqa: E402
 import tyro  # noqa: E402
 
 from jtroac import statistics  # noqa: E402
-from jtroac.config import group_of  # noqa: E402
+from jtroac.cli import parse_options  # noqa: E402
+from jtroac.config import ConfigError, group_of  # noqa: E402
 from jtroac.rundir import Run, RunDirError, check_writable, figures_dir, file_in_the_way, read_run  # noqa: E402
 
 COLOURS = {"sac": "tab:blue", "oac": "tab:orange", "troac": "tab:green"}
@@ -343,10 +344,10 @@ class Args:
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv, prog="python -m jtroac.plot")
     try:
+        args = parse_options(Args, argv, "python -m jtroac.plot")
         paths = plot_all(args.run_dirs, args.out)
-    except RunDirError as error:
+    except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     for path in paths:

@@ -23,6 +23,7 @@ from typing import NamedTuple, Optional
 
 import tyro
 
+from jtroac.cli import parse_options
 from jtroac.config import DMC_PREFIX, INT32_LIMIT, MJX_ENVS, ConfigError, check, is_integer
 
 FORMATS = (".mp4", ".gif")
@@ -291,8 +292,8 @@ class Video:
 
 
 def main(argv=None) -> int:
-    args = tyro.cli(Args, args=argv, prog="python -m jtroac.render")
     try:
+        args = parse_options(Args, argv, "python -m jtroac.render")
         result = render_policy(args.run_dir, args.out, args.agent, args.episodes, args.seed, args.width, args.height,
                                args.max_steps)
     except ConfigError as error:

@@ -116,11 +116,29 @@ def test_bad_options_give_one_line_errors(options, fragment, capsys, tmp_path):
 
 
 @pytest.mark.parametrize("options", [["--delta", "abc"], ["--delta", "5,,6"], ["--K", "2.5"], ["--steps", "many"]])
-def test_a_value_of_the_wrong_type_is_refused_by_the_parser(options, capsys):
+def test_a_value_of_the_wrong_type_is_refused_by_the_parser_in_one_line(options, capsys):
+    assert main(["--env", "pendulum", *options]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: Error parsing {options[0]}: ") and len(err.splitlines()) == 1, err
+    assert err.endswith("(python -m jtroac.train --help lists the options)")
+
+
+def test_an_unknown_option_is_named_in_one_line_by_every_command(capsys):
+    from jtroac import evaluate, export, plot, render
+
+    for module, prog, given in ((evaluate, "evaluate", []), (export, "export", ["--out", "x"]), (plot, "plot", []),
+                                (render, "render", ["--out", "x.mp4"])):
+        assert module.main(["RUN", *given, "--foo", "3"]) == 2
+        assert capsys.readouterr().err.strip() == (
+            f"error: Unrecognized options: --foo, 3 (python -m jtroac.{prog} --help lists the options)")
+    assert main(["--foo", "3"]) == 2
+    assert capsys.readouterr().err.strip().startswith("error: Unrecognized options: --foo, 3")
+
+
+def test_help_still_prints_and_exits_0(capsys):
     with pytest.raises(SystemExit) as exit_:
-        main(["--env", "pendulum", *options])
-    assert exit_.value.code == 2
-    assert options[0] in capsys.readouterr().err
+        main(["--help"])
+    assert exit_.value.code == 0 and "--algo" in capsys.readouterr().out
 
 
 def test_a_sac_agent_ignores_a_delta_grid(tmp_path):
