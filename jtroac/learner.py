@@ -196,7 +196,10 @@ def update_fused(nets: Networks, learner: Learner, batch: Batch, key, hp: HParam
     The two losses share that pass but not their gradients: the actor's loss sees the critics
     through stop_gradient, and the critics' target is held fixed, so the gradient of their sum
     with respect to (actor, critics) is each loss's gradient with respect to its own network, as
-    in `update`. The same keys draw the same actions."""
+    in `update`. The same keys draw the same actions.
+
+    Not the trainer's step: on an H200 at batch 256 it is 0.96x `update`'s speed for one agent and
+    0.83x for 15 (docs/benchmarks.md, section 6); experiments/bench.py --parts learner times both."""
     k_target, k_actor = jax.random.split(key)
     target_entropy = -float(nets.actor.action_size)
     size = batch.obs.shape[0]
