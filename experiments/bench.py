@@ -226,6 +226,17 @@ def impl_data(model, impl: str, batch: int):
     return mjx.make_data(model, impl=impl, naconmax=batch * one_world)
 
 
+def impl_env_step(mx, n_frames: int):
+    """One env step of MJX model `mx`: the action as controls, n_frames physics steps."""
+    from mujoco import mjx
+
+    def env_step(data, action):
+        data = data.replace(ctrl=action)
+        return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
+
+    return env_step
+
+
 def impl_rollout(model, impl: str, n_frames: int, batch: int, steps: int):
     """(rollout, start, keys): `steps` env steps (n_frames physics steps each) of `batch` envs
     under one vmap, random actions as controls, from the model's initial state jittered."""
@@ -235,10 +246,7 @@ def impl_rollout(model, impl: str, n_frames: int, batch: int, steps: int):
     first = impl_data(model, impl, batch)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     start = jax.jit(jax.vmap(lambda k: first.replace(qpos=first.qpos + 0.01 * jax.random.normal(k, first.qpos.shape))))
-
-    def env_step(data, action):
-        data = data.replace(ctrl=action)
-        return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
+    env_step = impl_env_step(mx, n_frames)
 
     @jax.jit
     def rollout(data, key):
@@ -258,12 +266,10 @@ def batch_deviation(model, impl: str, n_frames: int, batch: int, steps: int = 10
     mx = mjx.put_model(model, impl=impl)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (steps, model.nu), minval=-1, maxval=1)
 
+    env_step = impl_env_step(mx, n_frames)
+
     def final_qpos(worlds: int):
         first = impl_data(model, impl, worlds)
-
-        def env_step(data, action):
-            data = data.replace(ctrl=action)
-            return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
 
         @jax.jit
         def rollout(actions):
@@ -282,13 +288,7 @@ def impl_agreement(model, impl: str, n_frames: int, steps: int = 300, seed: int 
     import mujoco
     from mujoco import mjx
 
-    mx = mjx.put_model(model, impl=impl)
-
-    @jax.jit
-    def env_step(data, action):
-        data = data.replace(ctrl=action)
-        return jax.lax.fori_loop(0, n_frames, lambda _, d: mjx.step(mx, d), data)
-
+    env_step = jax.jit(impl_env_step(mjx.put_model(model, impl=impl), n_frames))
     rng = np.random.default_rng(seed)
     c = mujoco.MjData(model)
     c.qpos[:] = model.qpos0 + 0.01 * rng.standard_normal(model.nq)

@@ -293,10 +293,7 @@ def check_options(args, envs: list[str]):
     jtroac.rundir.check_not_a_file(args.out, "--out")
     if not args.results.strip():
         raise jtroac.ConfigError(f"--results must name the markdown file to write, got {args.results!r}")
-    # the figures go into figures/ beside the results file
-    blocking = jtroac.rundir.file_in_the_way(os.path.dirname(os.path.abspath(args.results)))
-    if blocking is not None:
-        raise jtroac.ConfigError(f"--results {args.results}: {blocking} is a file, not a directory")
+    jtroac.rundir.check_not_below_a_file(args.results, "--results")  # and the figures/ beside it
     if os.path.isdir(args.results):
         raise jtroac.ConfigError(f"--results {args.results} is a directory: give the markdown file to write")
     if os.path.exists(args.results) and not written_by_this_script(args.results):

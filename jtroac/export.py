@@ -112,12 +112,11 @@ def to_jax_bytes(act, observation_size: int) -> bytes:
 
 def check_out(out: str):
     """Refuses an --out that cannot be a file before the export's work, not after it."""
-    from jtroac.rundir import file_in_the_way
+    from jtroac.rundir import check_not_below_a_file
 
     check(isinstance(out, (str, os.PathLike)) and str(out).strip() != "", f"--out must name the file to write, got {out!r}")
     check(not os.path.isdir(out), f"--out {out}: is a directory; name the file to write")
-    blocking = file_in_the_way(os.path.dirname(os.path.abspath(out)))
-    check(blocking is None, f"--out {out}: {blocking} is a file, not a directory")
+    check_not_below_a_file(out)
 
 
 def write_file(out: str, data: bytes):

@@ -113,7 +113,7 @@ def render_policy(run_dir: str, out: str, agent: str | None = None, episodes: in
 
 def check_options(out, episodes, seed, width, height, max_steps):
     """The options that need no run, checked before anything is read or compiled."""
-    from jtroac.rundir import file_in_the_way
+    from jtroac.rundir import check_not_below_a_file
 
     check(isinstance(out, (str, os.PathLike)), f"--out must name a {' or '.join(FORMATS)} file, got {out!r}")
     suffix = os.path.splitext(out)[1].lower()
@@ -123,8 +123,7 @@ def check_options(out, episodes, seed, width, height, max_steps):
     missing = [name for name in needed if importlib.util.find_spec(name) is None]
     check(not missing, f"--out {out} needs {', '.join(missing)}: pip install \"jtroac[render]\"")
     directory = os.path.dirname(os.path.abspath(out))
-    blocking = file_in_the_way(directory)
-    check(blocking is None, f"--out {out}: {blocking} is a file, not a directory")
+    check_not_below_a_file(out)
     check(os.path.isdir(directory), f"--out {out}: the directory {directory} does not exist")
     check(not os.path.isdir(out), f"--out {out} is a directory")
     check(os.access(directory, os.W_OK), f"--out {out}: the directory {directory} cannot be written")

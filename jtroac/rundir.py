@@ -407,6 +407,13 @@ def check_not_a_file(out: str, option: str = "--out"):
         raise RunDirError(f"{option} {out}: {existing} is a file, not a directory")
 
 
+def check_not_below_a_file(path: str, option: str = "--out"):
+    """A file to write must not lie below a file (its directory is one, or lies below one)."""
+    existing = file_in_the_way(os.path.dirname(os.path.abspath(path)))
+    if existing is not None:
+        raise RunDirError(f"{option} {path}: {existing} is a file, not a directory")
+
+
 # What a fresh run may find in its directory and write over: what a run of jtroac leaves that
 # has measured nothing (killed in its first epoch), and files half written (*.tmp).
 LEFT_BEFORE_ANY_EPOCH = (LOCK, CONFIG, "checkpoints")
