@@ -307,12 +307,13 @@ def impl_agreement(model, impl: str, n_frames: int, steps: int = 300, seed: int 
     return {f"worst_{name}_error": value for name, value in worst.items()}
 
 
-def impls(env_name: str, batches, steps: int = 50, big_batch_steps: int = 10, agreement_steps: int = 300) -> list[dict]:
+def impls(env_name: str, batches, steps: int = 50, big_batch_steps: int = 10, agreement_steps: int = 300):
     """Raw env steps/s of the task's physics under each of IMPLS at each batch, each one's
     agreement with C MuJoCo, and at each batch how far its worlds part from a lone world's
-    (batch_deviation); the jax implementation's figure first (the baseline)."""
+    (batch_deviation); the jax implementation's figure first (the baseline). Yields each row as
+    it is measured, so that a run stopped at a time limit keeps the rows before (MuJoCo Warp
+    compiles its kernels on a model's first step: a minute or more per task)."""
     model, n_frames = env_model(env_name)
-    rows = []
     for impl in IMPLS:
         agreement = impl_agreement(model, impl, n_frames, agreement_steps)
         for batch in batches:
@@ -320,10 +321,9 @@ def impls(env_name: str, batches, steps: int = 50, big_batch_steps: int = 10, ag
             state = start(keys)
             first_call_s, seconds = time_steady(rollout, state)
             n = steps if batch <= 128 else big_batch_steps
-            rows.append({"part": f"{env_name} physics b{batch} impl {impl}", "env": env_name, "impl": impl,
-                         "batch": batch, "env_steps_per_s": batch * n / seconds, "first_call_s": first_call_s,
-                         "batch_deviation": batch_deviation(model, impl, n_frames, batch), **agreement})
-    return rows
+            yield {"part": f"{env_name} physics b{batch} impl {impl}", "env": env_name, "impl": impl,
+                   "batch": batch, "env_steps_per_s": batch * n / seconds, "first_call_s": first_call_s,
+                   "batch_deviation": batch_deviation(model, impl, n_frames, batch), **agreement}
 
 
 def brax_sac(env_name: str, epoch_env_steps: int, settings: dict, label: str) -> dict:
@@ -625,16 +625,20 @@ def learner_cost(env_name: str, agents: int, batch: int = 256, updates: int = 10
 
     learners, buffers = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), agents))
 
+    # The buffers travel as arguments: closed over, they would be compiled into the program as
+    # constants (3 GB at 30 agents), and the first call would time that too.
     @jax.jit
-    def many(learners, key):
+    def many(carry, key):
+        learners, buffers = carry
+
         def one_agent(learner, buffer, hp, key):
             def step(learner, k):
                 k_sample, k_update = jax.random.split(k)
                 return update(nets, learner, replay.sample(buffer, k_sample, batch), k_update, hp)[0], None
             return jax.lax.scan(step, learner, jax.random.split(key, updates))[0]
-        return jax.vmap(one_agent)(learners, buffers, hp, jax.random.split(key, agents))
+        return jax.vmap(one_agent)(learners, buffers, hp, jax.random.split(key, agents)), buffers
 
-    first_call_s, seconds = time_steady(many, learners)
+    first_call_s, seconds = time_steady(many, (learners, buffers))
     ms = seconds / updates * 1e3
     return {"part": f"learner alone, {step} step, {agents} agent(s), batch {batch}", "ms_per_update": ms,
             "gradient_steps_per_s": agents * 1e3 / ms, "first_call_s": first_call_s}

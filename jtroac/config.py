@@ -22,6 +22,8 @@ ENVS = MJX_ENVS + ("pendulum",)  # pendulum: a pure-JAX task that learns on a CP
 PHYSICS = ("brax", "fast")
 # jax's default_matmul_precision for the trainer's float32 matmuls. On NVIDIA GPUs from Ampere on,
 # default and high run them in TF32 (10-bit mantissa), highest in full float32; CPUs always do the latter.
+# default: on hopper full float32 cost 1.38x the training time and moved only the share of states
+# where TROAC's search rejects every candidate (0.12 % to 0.013 %; docs/benchmarks.md).
 MATMUL_PRECISIONS = ("default", "high", "highest")
 # Gymnasium tasks that MJX cannot run as Gymnasium defines them, and why (jtroac.gymnasium_envs).
 NOT_ON_MJX = {

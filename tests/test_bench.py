@@ -1,10 +1,12 @@
-"""The benchmark's trace summary (experiments/bench.py), on a hand-written profile."""
+"""The benchmark (experiments/bench.py): its trace summary on a hand-written profile, its option
+checks, and its parts on tiny cases."""
 
 import pytest
 from jax.profiler import ProfileData
 
 import jtroac
-from bench import kernel_summary, markdown, op_phases  # experiments/ is on the path: conftest.py
+import bench  # experiments/ is on the path: conftest.py
+from bench import kernel_summary, markdown, op_phases
 
 # Two vector steps on one GPU stream: loop_fusion 3 us twice, gemm 1 us once; an "XLA Ops" line
 # (a summary line of the same kernels) and a host plane that must not be counted.
@@ -263,7 +265,7 @@ def test_both_implementations_step_the_tasks_physics_as_c_mujoco_does():
 
     model, n_frames = bench.env_model("ant")
     assert (model.opt.iterations, model.opt.ls_iterations, n_frames) == (1, 4, 5)  # Brax's ant's own solver options
-    rows = bench.impls("hopper", [2], steps=2, agreement_steps=4)
+    rows = list(bench.impls("hopper", [2], steps=2, agreement_steps=4))
     assert [(r["impl"], r["batch"]) for r in rows] == [("jax", 2), ("warp", 2)]
     for row in rows:  # within the step-for-step test's tolerance of C MuJoCo, re-synced every step
         assert row["env_steps_per_s"] > 0 and row["worst_qpos_error"] < 1e-3 and row["worst_qvel_error"] < 1e-3, row
@@ -289,3 +291,11 @@ def test_warp_worlds_keep_their_contacts_at_a_batch_that_outgrows_one_worlds_buf
     assert int(bench.impl_data(model, "warp", 32)._impl.naconmax) == 32 * 48
     for impl in bench.IMPLS:
         assert bench.batch_deviation(model, impl, n_frames, batch=32, steps=60) < 1e-4, impl
+
+
+def test_learner_cost_times_the_vmapped_step_of_both_forms():
+    for step in ("separate", "fused"):
+        result = bench.learner_cost("pendulum", 2, 32, updates=5, step=step)
+        assert result["part"] == f"learner alone, {step} step, 2 agent(s), batch 32"
+        assert result["ms_per_update"] > 0 and result["first_call_s"] > 0
+        assert result["gradient_steps_per_s"] == pytest.approx(2 * 1e3 / result["ms_per_update"])
