@@ -419,10 +419,33 @@ def check_not_below_a_file(path: str, option: str = "--out"):
 LEFT_BEFORE_ANY_EPOCH = (LOCK, CONFIG, "checkpoints")
 
 
+def holds_jtroac_config(run_dir: str) -> bool:
+    """Whether run_dir's config.json is one that jtroac wrote (a run's config and agents)."""
+    try:
+        read_config(run_dir)
+    except RunDirError:
+        return False
+    return True
+
+
+def enclosing_run(path: str) -> str | None:
+    """The nearest directory above `path` that holds a jtroac run, if any: a run inside another
+    one would be taken for that run's files."""
+    here = os.path.abspath(path)
+    while os.path.dirname(here) != here:
+        here = os.path.dirname(here)
+        if holds_jtroac_config(here):
+            return here if os.path.isabs(path) else os.path.relpath(here)
+    return None
+
+
 def check_fresh(out: str):
     """A new run must not land on another run, whose checkpoints would be mixed with the new
     run's and its metrics overwritten, nor on files that are not a jtroac run's, nor on a file."""
     check_not_a_file(out)
+    enclosing = enclosing_run(out)
+    if enclosing is not None:
+        raise RunDirError(f"--out {out} lies inside the run in {enclosing}: choose a directory outside it")
     if has_checkpoints(out):
         raise RunDirError(f"--out {out} already holds a run with checkpoints: continue it with --resume {out}, "
                           "or choose another --out")
@@ -432,14 +455,8 @@ def check_fresh(out: str):
     if not os.path.isdir(out):
         return
     foreign = sorted(name for name in os.listdir(out) if name not in LEFT_BEFORE_ANY_EPOCH and not name.endswith(".tmp"))
-    if os.path.exists(os.path.join(out, CONFIG)):
-        try:
-            saved = read_config(out, option="--out")
-            written_by_jtroac = "config" in saved and "agents" in saved
-        except RunDirError:
-            written_by_jtroac = False
-        if not written_by_jtroac:
-            foreign.insert(0, CONFIG)
+    if os.path.exists(os.path.join(out, CONFIG)) and not holds_jtroac_config(out):
+        foreign.insert(0, CONFIG)
     if foreign:
         raise RunDirError(f"--out {out} holds files that are not a jtroac run's ({', '.join(foreign[:3])}"
                           f"{', ...' if len(foreign) > 3 else ''}): choose a new or empty directory")

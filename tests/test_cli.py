@@ -321,3 +321,19 @@ def test_an_out_holding_files_that_are_not_a_jtroac_run_is_refused(tmp_path, cap
     assert main(args) == 2
     assert "holds files that are not a jtroac run's (config.json)" in capsys.readouterr().err
     assert (out / "config.json").read_text() == '{"model": "someone else\'s"}'
+
+
+def test_a_new_run_inside_another_runs_directory_is_refused(tmp_path, capsys):
+    outer = tmp_path / "outer"
+    assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--checkpoint-every", "0",
+                 "--out", str(outer)]) == 0
+    capsys.readouterr()
+    inner = outer / "inner"
+    assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--out", str(inner)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: --out {inner} lies inside the run in {outer}: choose a directory outside it"
+    assert not inner.exists()
+    # a config.json above that jtroac did not write is someone else's project, not a run
+    (tmp_path / "project").mkdir()
+    (tmp_path / "project" / "config.json").write_text('{"model": "someone else\'s"}')
+    assert main(["--env", "pendulum", "--steps", "200", "--warmup", "100", "--checkpoint-every", "0",
+                 "--out", str(tmp_path / "project" / "run")]) == 0
