@@ -129,7 +129,6 @@ def test_jtroac_args_makes_one_agent_per_algorithm_and_seed_of_the_sweep():
 
 
 def test_jtroac_runs_at_brax_hopper_settings_are_the_preset_and_cannot_drift_from_brax(monkeypatch):
-    import bench
 
     settings = bench.hopper_settings()
     config, agents = bench.jtroac_args("hopper", "sac", 1, epoch_steps=128_000, epochs=12, **settings)
@@ -182,7 +181,6 @@ def test_jtroac_run_compiles_its_programs_with_the_compiler_options_it_is_given(
 def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_path, monkeypatch):
     import json
 
-    import bench
 
     calls = []
 
@@ -214,7 +212,6 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
 def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path, monkeypatch):
     import json
 
-    import bench
 
     def fake_run(env_name, algos, seeds, label, compiler_options=None, **settings):
         loops = compiler_options == list(bench.XLA_VARIANTS.values())[1]
@@ -247,7 +244,6 @@ def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path,
     (["--learner-agents", "1,0"], "--learner-agents: comma-separated whole numbers >= 1, got '1,0'"),
 ])
 def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
-    import bench
 
     with pytest.raises(SystemExit) as stopped:
         bench.main([*options, "--out", str(tmp_path / "b")])
@@ -261,7 +257,6 @@ def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, 
 
 @pytest.mark.slow
 def test_both_implementations_step_the_tasks_physics_as_c_mujoco_does():
-    import bench
 
     model, n_frames = bench.env_model("ant")
     assert (model.opt.iterations, model.opt.ls_iterations, n_frames) == (1, 4, 5)  # Brax's ant's own solver options
@@ -272,7 +267,6 @@ def test_both_implementations_step_the_tasks_physics_as_c_mujoco_does():
 
 
 def test_the_impls_part_without_warp_says_how_to_install_it(tmp_path, capsys, monkeypatch):
-    import bench
     from mujoco.mjx import warp as mjx_warp
 
     monkeypatch.setattr(mjx_warp, "WARP_INSTALLED", False)
@@ -284,7 +278,6 @@ def test_the_impls_part_without_warp_says_how_to_install_it(tmp_path, capsys, mo
 
 @pytest.mark.slow
 def test_warp_worlds_keep_their_contacts_at_a_batch_that_outgrows_one_worlds_buffer():
-    import bench
 
     model, n_frames = bench.env_model("hopper")
     # hopper lands within 60 steps; 32 worlds need more than one world's 48 contacts
