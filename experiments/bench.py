@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jtroac
+import jtroac.warp_physics
 
 # Brax's hopper settings (brax/training/agents/sac README and its published config), as Brax's
 # SAC trainer takes them. jtroac's side of the same run is its preset "brax-hopper"
@@ -195,35 +196,19 @@ def twins(task: str, batches, physics=("brax", "fast"), steps: int = 50, big_bat
 # MJX's two implementations of the same physics: its own JAX code, and MuJoCo Warp (warp-lang).
 IMPLS = ("jax", "warp")
 IMPL_ENVS = ("hopper", "halfcheetah", "ant")
-# The solver options an env may set on its MJX model apart from its MuJoCo model (Brax's ant does).
-SOLVER_OPTIONS = ("timestep", "solver", "iterations", "ls_iterations", "integrator", "disableflags", "cone",
-                  "tolerance", "ls_tolerance", "impratio")
-
-
 def env_model(env_name: str, physics: str = "brax"):
     """(MuJoCo model, frame skip) of a task under `physics`: a copy of its MjModel carrying the
     solver options of its MJX model, so that either implementation, built from it, runs the
     physics the task trains on."""
-    import copy
-
     raw = jtroac.envs.make_env(env_name, physics)
-    model = copy.copy(raw.sys.mj_model)
-    for name in SOLVER_OPTIONS:
-        setattr(model.opt, name, np.asarray(getattr(raw.sys.opt, name)).item())
-    return model, int(raw._n_frames)
+    return jtroac.warp_physics.solver_model(raw.sys.mj_model, raw.sys.opt), int(raw._n_frames)
 
 
 def impl_data(model, impl: str, batch: int):
-    """One world's MJX data for `batch` vmapped worlds. MuJoCo Warp keeps one contact buffer for
-    all the worlds of a call, sized for a single world unless told (48 contacts for hopper): at
-    batch 256 hopper's worlds overflowed it and lost contacts (its worlds parted from a lone
-    world's by 15 in qpos), so it is sized for the batch."""
+    """One world's MJX data for `batch` vmapped worlds (MuJoCo Warp's contact buffer sized for them)."""
     from mujoco import mjx
 
-    if impl != "warp":
-        return mjx.make_data(model, impl=impl)
-    one_world = int(mjx.make_data(model, impl=impl)._impl.naconmax)
-    return mjx.make_data(model, impl=impl, naconmax=batch * one_world)
+    return jtroac.warp_physics.data_template(model, batch) if impl == "warp" else mjx.make_data(model, impl=impl)
 
 
 def impl_env_step(mx, n_frames: int):

@@ -67,6 +67,8 @@ class Args:
     """Episodes of the deterministic policy tanh(mu) per evaluation, one batch, after every epoch."""
     physics: str = "brax"
     """brax: the env as Brax defines it; fast: Newton, 1 iteration, 4 line-search iterations, no Euler damping."""
+    physics_impl: str = "jax"
+    """MJX's implementation of the physics: jax, or warp (MuJoCo Warp's kernels: needs warp-lang, one GPU)."""
     matmul_precision: str = "default"
     """float32 matmuls: default or high (TF32 on NVIDIA GPUs), highest (full float32, slower)."""
     delta: tuple[float, ...] = (23.5298,)
@@ -249,6 +251,7 @@ def config(args: Args, agents_=None) -> Config:
         eval_episodes=args.eval_episodes,
         k_max=largest_k(agents_),
         physics=args.physics,
+        physics_impl=args.physics_impl,
         normalize_observations=args.normalize_observations,
         matmul_precision=args.matmul_precision,
         critics=args.critics,

@@ -20,6 +20,13 @@ GYMNASIUM_ENVS = ("Hopper-v5", "HalfCheetah-v5", "Ant-v5", "Walker2d-v5")  # Gym
 MJX_ENVS = BRAX_ENVS + GYMNASIUM_ENVS
 ENVS = MJX_ENVS + ("pendulum",)  # pendulum: a pure-JAX task that learns on a CPU in a minute
 PHYSICS = ("brax", "fast")
+# MJX's two implementations of the same physics: its own JAX code, and MuJoCo Warp (jtroac.warp_physics).
+PHYSICS_IMPLS = ("jax", "warp")
+# Tasks that MuJoCo Warp cannot run as jtroac defines them, and why.
+NOT_ON_WARP = {
+    "Ant-v5": "Ant-v5's reward and observation take the contact forces of MJX's rne_postconstraint, which only "
+              "MJX's jax implementation has",
+}
 # jax's default_matmul_precision for the trainer's float32 matmuls. On NVIDIA GPUs from Ampere on,
 # default and high run them in TF32 (10-bit mantissa), highest in full float32; CPUs always do the latter.
 # default: on hopper full float32 cost 1.38x the training time and moved only the share of states
@@ -110,6 +117,19 @@ def physics_error(env: str, physics: str) -> str | None:
     return None
 
 
+def physics_impl_error(env: str, impl: str) -> str | None:
+    """Why `impl` cannot step `env`'s physics (one line naming the choices), or None. Whether warp-lang
+    is installed is asked where the physics is built (jtroac.warp_physics.unavailable)."""
+    if impl not in PHYSICS_IMPLS:
+        return f"--physics-impl must be one of {', '.join(PHYSICS_IMPLS)}, got {impl!r}"
+    if impl == "warp" and env not in MJX_ENVS:
+        on_warp = [name for name in MJX_ENVS if name not in NOT_ON_WARP]
+        return f"--physics-impl warp runs the tasks {', '.join(on_warp)}; {env} has only --physics-impl jax"
+    if impl == "warp" and env in NOT_ON_WARP:
+        return f"--physics-impl warp cannot run {env}: {NOT_ON_WARP[env]}; use --physics-impl jax"
+    return None
+
+
 def field_option(field: str) -> str:
     """The option that sets a Config field, for messages."""
     return {"total_steps": "--steps", "k_max": "--K (its largest for TROAC)"}.get(field, "--" + field.replace("_", "-"))
@@ -141,6 +161,7 @@ class Config:
     eval_episodes: int = 10  # Appendix B: episodes per evaluation, run as one batch
     k_max: int = 10  # largest K of the run: the line-search histogram has k_max + 2 bins
     physics: str = "brax"  # 'brax' as Brax defines the env; 'fast' Brax's MJX ant solver settings
+    physics_impl: str = "jax"  # one of PHYSICS_IMPLS: MJX's jax implementation, or MuJoCo Warp's
     normalize_observations: bool = False  # running mean/std of observations (Brax's option; not the paper's)
     matmul_precision: str = "default"  # one of MATMUL_PRECISIONS
     critics: int = 2  # members of the critic ensemble (the paper's twin critics: 2)
@@ -181,7 +202,7 @@ class Config:
     def _validate(self):
         error = env_error(self.env)
         check(error is None, error)
-        error = physics_error(self.env, self.physics)
+        error = physics_error(self.env, self.physics) or physics_impl_error(self.env, self.physics_impl)
         check(error is None, error)
         check(self.matmul_precision in MATMUL_PRECISIONS, f"--matmul-precision must be one of "
               f"{', '.join(MATMUL_PRECISIONS)}, got {self.matmul_precision!r}")

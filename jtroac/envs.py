@@ -9,6 +9,7 @@ separates termination (not bootstrapped) from truncation at the time limit (boot
 
 from __future__ import annotations
 
+import sys
 from typing import NamedTuple
 
 import jax
@@ -16,7 +17,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jtroac.brax_base import Env, State
-from jtroac.config import DMC_PREFIX, GYMNASIUM_ENVS, check, env_error, physics_error
+from jtroac.config import DMC_PREFIX, GYMNASIUM_ENVS, check, env_error, physics_error, physics_impl_error
 
 
 class Pendulum(Env):
@@ -58,10 +59,15 @@ class Pendulum(Env):
         return "jax"
 
 
-def make_env(name: str, physics: str = "brax") -> Env:
-    """The raw (unwrapped) environment; MJX envs use backend='mjx'."""
-    error = env_error(name) or physics_error(name, physics)
+def make_env(name: str, physics: str = "brax", impl: str = "jax", worlds: int = 1) -> Env:
+    """The raw (unwrapped) environment; MJX envs use backend='mjx', their physics stepped by MJX's
+    `impl`ementation. Under warp, `worlds` is the most worlds (envs of all agents) one call steps."""
+    error = env_error(name) or physics_error(name, physics) or physics_impl_error(name, impl)
     check(error is None, error)
+    if impl == "warp":
+        from jtroac import warp_physics
+
+        warp_physics.check_runs()
     if name == "pendulum":
         return Pendulum()
     if name.startswith(DMC_PREFIX):
@@ -88,6 +94,10 @@ def make_env(name: str, physics: str = "brax") -> Env:
                 "opt.ls_iterations": 4,
             }
         )
+    if impl == "warp":
+        from jtroac import warp_physics
+
+        return env.put_on_warp(worlds) if name in GYMNASIUM_ENVS else warp_physics.put_brax_env(env, worlds)
     return env
 
 
@@ -165,5 +175,19 @@ class AutoReset:
         """A fresh start (from the state's own key, which then advances) where done, else state.
         Under vmap both are computed and a select keeps one. (Before 2026-12-14 the key advanced
         at every step, so runs of earlier commits start their episodes from other states.)"""
-        fresh = self.reset(state.key)
-        return jax.tree_util.tree_map(lambda r, x: jnp.where(done, r, x), fresh, state)
+        return select(done, self.reset(state.key), state)
+
+
+def select(done: jax.Array, fresh, state):
+    """`fresh` where done, else `state`, leaf by leaf; MJX data by its own `where`, which keeps the
+    fields MuJoCo Warp shares among all worlds (its contact buffer) from `state`: selected per world,
+    they would gain a world axis that MJX's warp calls do not take."""
+    mjx = sys.modules.get("mujoco.mjx")  # imported by every MJX task; pendulum needs none
+
+    def is_data(x) -> bool:
+        return mjx is not None and isinstance(x, mjx.Data)
+
+    def pick(r, x):
+        return x.where(done, r) if is_data(x) else jnp.where(done, r, x)
+
+    return jax.tree_util.tree_map(pick, fresh, state, is_leaf=is_data)

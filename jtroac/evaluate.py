@@ -32,6 +32,8 @@ class Args:
     """Seed of the evaluation episodes' start states."""
     physics: Optional[str] = None
     """Solver settings to roll out under, brax or fast (default: the run's own)."""
+    physics_impl: Optional[str] = None
+    """MJX's implementation to roll out under, jax or warp (default: the run's own)."""
     gymnasium: bool = False
     """Also roll the policies out in Gymnasium's own environment (C MuJoCo, on the CPU), for runs on
     Hopper-v5, HalfCheetah-v5, Ant-v5 or Walker2d-v5: where others measure theirs."""
@@ -56,7 +58,7 @@ class Policies(NamedTuple):
 def load_policies(run_dir: str, saved: dict | None = None, **changes) -> Policies:
     """The actors of a run's latest checkpoint (policy-only checkpoints are enough); `saved`: its
     config.json as the caller read it (rundir.read_config), else read here; `changes` replace
-    fields of the run's Config (eval_episodes, physics). A ConfigError (one line) for a run that
+    fields of the run's Config (eval_episodes, physics, physics_impl). A ConfigError (one line) for a run that
     cannot be read."""
     import jax
 
@@ -67,7 +69,7 @@ def load_policies(run_dir: str, saved: dict | None = None, **changes) -> Policie
 
     config, agents = config_of(read_config(run_dir, option="RUN_DIR") if saved is None else saved)
     config = dataclasses.replace(config, **changes)
-    program = make_train(config)
+    program = make_train(config, agents=len(agents))
     _, hparams = stack(agents)
     states = jax.eval_shape(jax.vmap(program.init), jax.random.split(jax.random.PRNGKey(0), len(agents)), hparams)
     for attempt in range(2):
@@ -89,7 +91,7 @@ def load_policies(run_dir: str, saved: dict | None = None, **changes) -> Policie
 
 
 def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, physics: str | None = None,
-                 gymnasium: bool = False) -> Evaluation:
+                 gymnasium: bool = False, physics_impl: str | None = None) -> Evaluation:
     """The deterministic returns of the latest checkpoint's policies; a ConfigError (one line)
     for an option that does not fit the run or a run that cannot be read. With `gymnasium`, also
     in Gymnasium's own environment (runs on Hopper-v5, HalfCheetah-v5, Ant-v5 or Walker2d-v5)."""
@@ -111,9 +113,11 @@ def evaluate_run(run_dir: str, episodes: int | None = None, seed: int = 12345, p
         changes["eval_episodes"] = episodes
     if physics is not None:
         changes["physics"] = physics
+    if physics_impl is not None:
+        changes["physics_impl"] = physics_impl
     config, agents, program, policy, step = load_policies(run_dir, saved, **changes)
     keys = jax.random.split(jax.random.PRNGKey(seed), len(agents))
-    returns = np.asarray(jax.jit(jax.vmap(program.evaluate))(policy["actor"], policy["obs_stats"], keys))
+    returns = np.asarray(jax.jit(program.evaluate)(policy["actor"], policy["obs_stats"], keys))
     theirs = in_gymnasium(program, policy, config, [a.name for a in agents], seed) if gymnasium else None
     return Evaluation({a.name: returns[i] for i, a in enumerate(agents)}, step, theirs)
 
@@ -166,12 +170,14 @@ def in_gymnasium(program, policy, config, names: list[str], seed: int = 12345) -
 def main(argv=None) -> int:
     try:
         args = parse_options(Args, argv, "python -m jtroac.evaluate")
-        returns, step, theirs = evaluate_run(args.run_dir, args.episodes, args.seed, args.physics, args.gymnasium)
+        returns, step, theirs = evaluate_run(args.run_dir, args.episodes, args.seed, args.physics, args.gymnasium,
+                                             args.physics_impl)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     theirs = theirs or {}
     physics = f" under --physics {args.physics}" if args.physics else ""
+    physics += f" with --physics-impl {args.physics_impl}" if args.physics_impl else ""
     print(f"policies after epoch {step} of {args.run_dir}{physics}")
     for name, values in returns.items():
         line = f"{name}: return {values.mean():.1f} +- {values.std():.1f} over {len(values)} episodes (MJX)"

@@ -83,8 +83,29 @@ class GymnasiumTask(Env):
         self.name, self.task = name, TASKS[name]
         self.mj_model = mj_model if mj_model is not None else mujoco.MjModel.from_xml_path(model_path(name))
         self.sys = mjx.put_model(self.mj_model)
+        self.warp_template = None  # MuJoCo Warp's data, once put_on_warp has run
         self.init_qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32)
         self.dt = self.mj_model.opt.timestep * self.task.frame_skip
+
+    def put_on_warp(self, worlds: int) -> "GymnasiumTask":
+        """This task, in place, on MuJoCo Warp for calls of up to `worlds` worlds (jtroac.warp_physics):
+        the same model and solver options (--physics fast's too)."""
+        from mujoco import mjx
+
+        from jtroac import warp_physics
+
+        model = warp_physics.solver_model(self.mj_model, self.sys.opt)
+        self.sys = mjx.put_model(model, impl="warp")
+        self.warp_template = warp_physics.data_template(model, worlds)
+        return self
+
+    def new_data(self):
+        """Fresh MJX data of this task's implementation, inside a trace."""
+        from mujoco import mjx
+
+        from jtroac import warp_physics
+
+        return mjx.make_data(self.sys) if self.warp_template is None else warp_physics.traced_copy(self.warp_template)
 
     @property
     def observation_size(self) -> int:
@@ -131,7 +152,7 @@ class GymnasiumTask(Env):
         from mujoco import mjx
 
         qpos = jnp.asarray(qpos, jnp.float32)
-        data = mjx.make_data(self.sys).replace(qpos=qpos, qvel=jnp.asarray(qvel, jnp.float32))
+        data = self.new_data().replace(qpos=qpos, qvel=jnp.asarray(qvel, jnp.float32))
         with contact_frames.as_in_mujoco():
             data = mjx.forward(self.sys, data)
         # MJX's kinematics write the free joint's quaternion back normalised; MuJoCo's leave qpos

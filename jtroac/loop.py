@@ -206,6 +206,10 @@ def train_agents(
               f"got {agents!r}")
         agents = list(agents)
         check_fits(config, agents)
+        if config.physics_impl == "warp":  # before anything is written
+            from jtroac import warp_physics
+
+            warp_physics.check_runs()
         for callback in callbacks:
             check(callable(callback), f"callbacks must be callables of an EpochRecord, got {callback!r}")
         # Several hosts share one run directory: the first alone owns and writes its files

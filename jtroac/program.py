@@ -33,7 +33,7 @@ from jtroac.envs import AutoReset, EnvState, make_env, step_keeping_types, strip
 from jtroac.exploration import Exploration, explore
 from jtroac.hparams import HParams
 from jtroac.networks import confidence_bound, ensemble_spread
-from jtroac.sharding import agent_sharding, put
+from jtroac.sharding import agent_sharding, put, state_shardings
 from jtroac.sweep import check_fits, stack
 
 
@@ -59,7 +59,7 @@ class Program(NamedTuple):
     run_epoch: Callable  # (states [agents], hparams [agents], t0) -> (states, summaries)
     train_steps: Callable  # run_epoch's first part: (states, hparams, t0) -> states
     finish_epoch: Callable  # its second part, the evaluation: states -> (states, summaries)
-    evaluate: Callable  # (actor_params, obs_stats, key) -> returns [eval_episodes], for one agent
+    evaluate: Callable  # (actor_params, obs_stats, keys), each [agents] -> returns [agents, eval_episodes]
 
 
 def reset_finished(env: AutoReset, env_states: EnvState, done: jax.Array) -> EnvState:
@@ -79,9 +79,12 @@ def reset_finished(env: AutoReset, env_states: EnvState, done: jax.Array) -> Env
 PHASES = ("physics", "reset", "policy", "search", "replay", "metrics", "learner")
 
 
-def make_train(config: Config, env=None) -> Program:
-    """Builds the pure functions of one run. `env` overrides the raw environment (tests)."""
-    raw_env = env if env is not None else make_env(config.env, config.physics)
+def make_train(config: Config, env=None, agents: int = 1) -> Program:
+    """Builds the pure functions of one run of `agents` agents. `env` overrides the raw environment
+    (tests). MuJoCo Warp's contact buffer is sized for the largest call: every agent's envs, or
+    every agent's evaluation episodes."""
+    worlds = agents * max(config.num_envs, config.eval_episodes)
+    raw_env = env if env is not None else make_env(config.env, config.physics, config.physics_impl, worlds)
     env = AutoReset(raw_env, config.episode_length)
     nets = learner_lib.make_networks(config.hidden, env.action_size, config.critics)
     num_envs, updates = config.num_envs, config.updates_per_step
@@ -188,20 +191,27 @@ def make_train(config: Config, env=None) -> Program:
             acc=acc,
         ), step.done
 
-    def evaluate(actor_params, obs_stats, key) -> jax.Array:
-        """Deterministic tanh(mu) returns of `eval_episodes` episodes run as one batch."""
+    def evaluate(actor_params, obs_stats, keys) -> jax.Array:
+        """Deterministic tanh(mu) returns [agents, eval_episodes] of the agents' episodes, run as one
+        batch. One loop steps all agents, until every episode has ended: a loop per agent under vmap
+        would run as long too, and would select its whole carry per agent, MuJoCo Warp's shared
+        contact buffer included, which gives that buffer an agent axis that warp does not take."""
         n = config.eval_episodes
-        inner = strip_weak_types(jax.vmap(raw_env.reset)(jax.random.split(key, n)))
-        carry = (inner, jnp.zeros((n,), jnp.float32), jnp.ones((n,), jnp.bool_), jnp.int32(0))
+        starts = jax.vmap(lambda key: jax.random.split(key, n))(keys)
+        inner = strip_weak_types(jax.vmap(jax.vmap(raw_env.reset))(starts))
+        carry = (inner, jnp.zeros(starts.shape[:2], jnp.float32), jnp.ones(starts.shape[:2], jnp.bool_), jnp.int32(0))
 
         def running(carry):
             _, _, alive, t = carry
             return alive.any() & (t < config.episode_length)
 
+        def one_agent(actor_params, obs_stats, inner):
+            mu, _ = nets.actor.apply(actor_params, observe(obs_stats, inner.obs))
+            return jax.vmap(lambda s, a: step_keeping_types(raw_env, s, a))(inner, jnp.tanh(mu))
+
         def step(carry):
             inner, returns, alive, t = carry
-            mu, _ = nets.actor.apply(actor_params, observe(obs_stats, inner.obs))
-            inner = jax.vmap(lambda s, a: step_keeping_types(raw_env, s, a))(inner, jnp.tanh(mu))
+            inner = jax.vmap(one_agent)(actor_params, obs_stats, inner)
             returns = returns + jnp.where(alive, inner.reward, 0.0)
             return inner, returns, alive & ~(inner.done > 0), t + 1
 
@@ -220,7 +230,7 @@ def make_train(config: Config, env=None) -> Program:
     def finish_epoch(states: AgentState):
         """The epoch's evaluation and summaries; fresh accumulators for the next epoch."""
         keys = jax.vmap(jax.random.split)(states.key)
-        eval_returns = jax.vmap(evaluate)(states.learner.actor_params, states.obs_stats, keys[:, 1])
+        eval_returns = evaluate(states.learner.actor_params, states.obs_stats, keys[:, 1])
         summaries = jax.vmap(metrics.summarize)(states.acc)
         summaries["eval_return"] = eval_returns.mean(-1)
         summaries["eval_return_std"] = eval_returns.std(-1)
@@ -283,11 +293,12 @@ def compile_epoch(config: Config, agents, env=None, evaluation: bool = True, com
     (jax's `compile(compiler_options=...)`), so that a benchmark can compare XLA settings in one
     process; XLA_FLAGS would set them for every program, Brax's too."""
     check_fits(config, agents)
-    trainer = make_train(config, env)
+    trainer = make_train(config, env, len(agents))
     keys, hparams = stack(agents)
     sharding = agent_sharding(len(agents))
     keys, hparams = put(keys, sharding), put(hparams, sharding)
-    states = jax.jit(jax.vmap(trainer.init), out_shardings=sharding)(keys, hparams)
+    state_sharding = state_shardings(jax.eval_shape(jax.vmap(trainer.init), keys, hparams), sharding)
+    states = jax.jit(jax.vmap(trainer.init), out_shardings=state_sharding)(keys, hparams)
     start = time.perf_counter()
     # Pinned shardings: the epoch's outputs come back sharded as its inputs, so the compiled
     # program takes them again (XLA would otherwise be free to choose other layouts).
@@ -295,13 +306,14 @@ def compile_epoch(config: Config, agents, env=None, evaluation: bool = True, com
     steps_fn = jax.jit(
         trainer.train_steps,
         donate_argnums=0,
-        in_shardings=(sharding, sharding, replicated),
-        out_shardings=sharding,
+        in_shardings=(state_sharding, sharding, replicated),
+        out_shardings=state_sharding,
     ).lower(states, hparams, jnp.int32(0)).compile(compiler_options=compiler_options)
     finish_fn = None
     if evaluation:
         finish_fn = jax.jit(
-            trainer.finish_epoch, donate_argnums=0, in_shardings=(sharding,), out_shardings=(sharding, sharding)
+            trainer.finish_epoch, donate_argnums=0, in_shardings=(state_sharding,),
+            out_shardings=(state_sharding, sharding),
         ).lower(states).compile(compiler_options=compiler_options)
     return Compiled(states, hparams, steps_fn, finish_fn, time.perf_counter() - start, len(sharding.mesh.devices))
 

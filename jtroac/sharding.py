@@ -1,8 +1,9 @@
 """The agent axis sharded over every device (of every host), with jax.sharding.
 
-All leaves of the training state and the hyperparameters carry the agent axis first, so one
-NamedSharding over a 1-D mesh ('agents') shards them all; agents never communicate, so XLA
-runs each device's agents independently. Several hosts join with jax.distributed when the
+The leaves of the training state and the hyperparameters carry the agent axis first, so one
+NamedSharding over a 1-D mesh ('agents') shards them; agents never communicate, so XLA runs
+each device's agents independently. The exception: MuJoCo Warp's contact buffer, one for all
+worlds (jtroac.warp_physics), which stays whole (warp runs on one device). Several hosts join with jax.distributed when the
 usual variables (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID) are set.
 """
 
@@ -29,6 +30,15 @@ def agent_sharding(num_agents: int) -> NamedSharding:
             f"so that the number of agents is a multiple of {len(devices)}"
         )
     return NamedSharding(Mesh(np.array(devices), ("agents",)), PartitionSpec("agents"))
+
+
+def state_shardings(tree, sharding: NamedSharding):
+    """Each leaf's sharding: `sharding` (the agent axis), but replicated for the fields MuJoCo Warp
+    shares among all worlds, which have no agent axis."""
+    from jtroac.warp_physics import is_shared
+
+    whole = NamedSharding(sharding.mesh, PartitionSpec())
+    return jax.tree_util.tree_map_with_path(lambda path, _: whole if is_shared(path) else sharding, tree)
 
 
 def put(tree, sharding: NamedSharding):

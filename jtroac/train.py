@@ -37,6 +37,10 @@ def main(argv=None) -> int:
 
         agents = cli.agents(args)
         config = cli.config(args, agents)
+        if config.physics_impl == "warp":
+            from jtroac import warp_physics
+
+            warp_physics.check_runs()
         loop.check_options(args.checkpoint_every, cli.time_limit_s(args), args.checkpoint_buffer)
         rundir.check_not_in_use(out, "--resume" if args.resume else "--out")
         rundir.check_run_dir(out, config, agents, resume=bool(args.resume))

@@ -60,6 +60,12 @@ def test_an_unknown_algorithm_is_named():
     ({"total_steps": 500}, "--steps must be at least --warmup (10000), got 500"),
     ({"batch_size": 2**31}, "--batch-size must be below 2**31 (the trainer counts in int32)"),
     ({"matmul_precision": "tf32"}, "--matmul-precision must be one of default, high, highest, got 'tf32'"),
+    ({"physics_impl": "cuda"}, "--physics-impl must be one of jax, warp, got 'cuda'"),
+    ({"env": "pendulum", "physics_impl": "warp"}, "--physics-impl warp runs the tasks hopper, halfcheetah, ant, "
+                                                  "walker2d, humanoid, Hopper-v5, HalfCheetah-v5, Walker2d-v5; "
+                                                  "pendulum has only --physics-impl jax"),
+    ({"env": "Ant-v5", "physics_impl": "warp"}, "--physics-impl warp cannot run Ant-v5: Ant-v5's reward and "
+                                                "observation take the contact forces"),
 ])
 def test_a_config_that_cannot_run_is_refused_where_it_is_built(fields, message):
     with pytest.raises(ConfigError) as error:

@@ -257,7 +257,8 @@ def test_evaluation_acts_with_tanh_mu_and_counts_rewards_until_termination():
     config = dataclasses.replace(TINY, episode_length=10, eval_episodes=3)
     trainer = make_train(config, env=Beacon())
     state = trainer.init(jax.random.PRNGKey(0), HParams.create("troac").as_arrays())
-    returns = jax.jit(trainer.evaluate)(state.learner.actor_params, state.obs_stats, jax.random.PRNGKey(1))
+    one = jax.tree_util.tree_map(lambda x: x[None], (state.learner.actor_params, state.obs_stats))
+    returns = jax.jit(trainer.evaluate)(*one, jax.random.PRNGKey(1)[None])[0]
     mu, _ = trainer.nets.actor.apply(state.learner.actor_params, jnp.ones((2,)))
     # four steps of the deterministic action (no noise, no shift), none after the termination
     np.testing.assert_allclose(returns, [-4.0 * float(jnp.sum(jnp.tanh(mu) ** 2))] * 3, rtol=1e-5)
@@ -311,9 +312,8 @@ def test_the_matmul_precision_reaches_every_program_built_from_the_run(precision
     keys, hparams = stack_agents(agents_of(("troac", 0)))
     states = jax.eval_shape(jax.vmap(program.init), keys, hparams)
     steps = jax.jit(program.train_steps).lower(states, hparams, jnp.int32(0)).as_text()
-    first = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), states)
-    evaluation = jax.jit(program.evaluate).lower(first.learner.actor_params, first.obs_stats,
-                                                 jax.random.PRNGKey(0)).as_text()
+    evaluation = jax.jit(program.evaluate).lower(states.learner.actor_params, states.obs_stats,
+                                                 states.key).as_text()
     for text in (steps, evaluation):
         assert "dot_general" in text
         assert ("HIGHEST" in text) == (precision == "highest")  # the default leaves matmuls to the device
