@@ -104,6 +104,13 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     return epochs_done(run_dir) >= config.num_epochs
 
 
+def run_physics(run_dir: str) -> str:
+    """The solver settings and MJX implementation config.json recorded (runs before the choice of
+    implementation ran MJX's jax implementation)."""
+    config = jtroac.rundir.read_config(run_dir)["config"]
+    return f"physics {config['physics']}, MJX's {config.get('physics_impl', 'jax')} implementation"
+
+
 def run_device(run_dir: str) -> str:
     """The device (and date) config.json recorded; older runs recorded device names only."""
     saved = jtroac.read_config(run_dir, option="--out")
@@ -205,9 +212,10 @@ def summary_table(run_dir: str, baseline: str | None = None) -> str:
     steps = int(metrics["env_steps"].max())
     lines.append("")
     lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min "
-                 f"for all agents of this environment (the last invocation's compile time included once) on {device}.")
+                 f"for all agents of this environment (the last invocation's compile time included once) on {device}; "
+                 f"{run_physics(run_dir)}.")
     minutes = paper_length_minutes(metrics)
-    if minutes is not None:
+    if minutes is not None and steps < PAPER_STEPS:
         lines.append(f"At the steady rate of these epochs, the paper's {PAPER_STEPS:,} env steps per agent would take "
                      f"{minutes:.1f} min, evaluation and compilation included (an extrapolation, not a run).")
     return "\n".join(lines)

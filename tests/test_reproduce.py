@@ -101,8 +101,30 @@ def test_reproduce_rebuilds_the_tables_of_the_committed_records_without_training
         for row in rows:
             assert row in table, (env, row)
         assert "320000 env steps per agent, 5 seeds;" in table
-    assert "on NVIDIA H100 80GB HBM3, 2026-12-15." in written.split("## halfcheetah\n")[1]
+    assert "on NVIDIA H100 80GB HBM3, 2026-12-15; physics brax, MJX's jax implementation." in written.split(
+        "## halfcheetah\n")[1]
     assert reproduce.main(argv) == 0  # its own file: written again
+
+
+# The paper's budget: hopper, SAC, OAC and TROAC x 10 seeds, 1.5M env steps, 50 evaluations, one program.
+FULL_RECORDS = os.path.join(DOCS, "runs", "2026-12-25-h200-reproduce")
+FULL = ["--num-envs", "120", "--physics-impl", "warp"]
+FULL_TABLE = ["| oac | 3534.1 [3450.0, 3569.2] | 3139.3 [2994.9, 3224.9] | 0.442 [0.427, 0.455] | 1.788 [1.777, 1.795] | - |",
+              "| troac > sac | area under the curve | 0.85 [0.63, 1.00] | reproduced |",
+              "| troac > oac | final return | 0.48 [0.22, 0.76] | undecided |",
+              "| troac < oac | discontinuity cost | 1.00 [1.00, 1.00] | reproduced |"]
+
+
+def test_the_tables_of_the_paper_length_run_are_rebuilt_from_its_records(tmp_path, monkeypatch):
+    shutil.copytree(os.path.join(FULL_RECORDS, "hopper"), tmp_path / "runs" / "hopper")
+    no_training(monkeypatch)
+    results = tmp_path / "results.md"
+    assert reproduce.main(["--envs", "hopper", *FULL, "--out", str(tmp_path / "runs"), "--results", str(results)]) == 0
+    table = results.read_text().split("## hopper\n")[1]
+    for row in FULL_TABLE:
+        assert row in table, row
+    assert "1500000 env steps per agent, 10 seeds;" in table and "extrapolation" not in table
+    assert "on NVIDIA H200, 2026-12-25; physics brax, MJX's warp implementation." in table
 
 
 def test_reproduce_never_overwrites_a_file_it_did_not_write(tmp_path, monkeypatch, capsys):
