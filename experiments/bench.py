@@ -362,6 +362,8 @@ def jtroac_run(env_name: str, algos: str, seeds: int, label: str, compiler_optio
     steady = [r for r in rows if r["epoch"] > 0 and r["agent"] == rows[0]["agent"]]
     seconds = np.mean([r["train_seconds"] for r in steady])
     updates = np.mean([r["gradient_steps"] for r in steady])
+    if config.physics_impl != "jax":
+        label += f", {config.physics_impl} physics"
     return {"part": f"jtroac {algos} x{seeds} {label}", "env_steps_per_s": len(agents) * config.epoch_steps / seconds,
             "gradient_steps_per_s": len(agents) * updates / seconds, "compile_s": rows[0]["compile_seconds"],
             "eval_s": float(np.mean([r["eval_seconds"] for r in steady])),
@@ -710,6 +712,9 @@ def main(argv=None):
     parser.add_argument("--learner-batches", default="256,512", help="part learner: batch sizes (the paper's, Brax's)")
     parser.add_argument("--impl-envs", default=",".join(IMPL_ENVS),
                         help="part impls: comma-separated tasks whose physics MJX's jax and warp implementations step")
+    parser.add_argument("--physics-impl", default="jax", choices=jtroac.config.PHYSICS_IMPLS,
+                        help="MJX's implementation of jtroac's runs (parts paper, sweep, brax, fast, xla, profile); "
+                             "Brax's trainer runs on MJX's jax implementation")
     parser.add_argument("--out", default="bench-out")
     parser.add_argument("--check", action="store_true", help="only validate the options (0 when valid), run nothing")
     args = parser.parse_args(argv)
@@ -743,7 +748,9 @@ def main(argv=None):
         from mujoco.mjx import warp as mjx_warp
 
         if not mjx_warp.WARP_INSTALLED:
-            parser.error("--parts impls: MJX's warp implementation needs warp-lang: pip install \"mujoco-mjx[warp]\"")
+            parser.error(f"--parts impls: MJX's warp implementation needs warp-lang: {jtroac.warp_physics.INSTALL}")
+    if args.physics_impl == "warp" and jtroac.warp_physics.unavailable():
+        parser.error(jtroac.warp_physics.unavailable())
     if args.sweep_envs < 1:
         parser.error(f"--sweep-envs must be >= 1, got {args.sweep_envs}")
     try:
@@ -754,6 +761,8 @@ def main(argv=None):
     brax_paper = dict(num_envs=1, batch_size=256, grad_updates_per_step=1, discounting=0.99, learning_rate=3e-4,
                       reward_scaling=1.0, min_replay_size=args.paper_epoch_steps // 2)
     paper = dict(jtroac_settings(brax_paper), epochs=2)
+    if args.physics_impl != "jax":  # jtroac's runs on the implementation named; Brax's stay on MJX's jax code
+        brax_like, paper = dict(brax_like, physics_impl=args.physics_impl), dict(paper, physics_impl=args.physics_impl)
     # the trainer's own checks of the runs the parts time, before any part runs
     runs = [("--paper-epoch-steps", args.paper_epoch_steps, paper, {"paper", "sweep", "xla", "profile"}),
             ("--epoch-steps", args.epoch_steps, brax_like, {"brax", "fast", "xla", "profile"})]

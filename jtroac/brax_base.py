@@ -1,8 +1,9 @@
 """Brax's environment interface (Env, State), which jtroac's tasks implement.
 
 Imported without the two lines MJX prints when its optional Warp backend is not installed
-("Failed to import warp", "Failed to import mujoco_warp"): jtroac runs MJX's JAX
-implementation, so they say nothing. Anything else printed is passed on.
+("Failed to import warp", "Failed to import mujoco_warp"): without it jtroac runs MJX's JAX
+implementation, and --physics-impl warp says in one line what to install (jtroac.warp_physics).
+Anything else printed is passed on.
 """
 
 from __future__ import annotations

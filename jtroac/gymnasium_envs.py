@@ -90,12 +90,10 @@ class GymnasiumTask(Env):
     def put_on_warp(self, worlds: int) -> "GymnasiumTask":
         """This task, in place, on MuJoCo Warp for calls of up to `worlds` worlds (jtroac.warp_physics):
         the same model and solver options (--physics fast's too)."""
-        from mujoco import mjx
-
         from jtroac import warp_physics
 
         model = warp_physics.solver_model(self.mj_model, self.sys.opt)
-        self.sys = mjx.put_model(model, impl="warp")
+        self.sys = warp_physics.warp_model(model)
         self.warp_template = warp_physics.data_template(model, worlds)
         return self
 

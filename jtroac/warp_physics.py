@@ -55,6 +55,20 @@ def solver_model(mj_model, opt):
     return model
 
 
+def warp_model(model):
+    """The MJX model of `model` (an MjModel) on MuJoCo Warp. Warp prints a warning whenever a solve
+    stops at its iteration limit; Brax's tasks set theirs low on purpose (hopper 4, ant 1), and MJX's
+    jax implementation stops there without a word, so those two warnings are off. Those of lost
+    contacts or constraints stay on."""
+    from mujoco import mjx
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    mx = mjx.put_model(model, impl="warp")
+    options = mx.opt._impl
+    quiet_limits = options.warn_overflow & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    return mx.replace(opt=mx.opt.replace(_impl=options.replace(warn_overflow=int(quiet_limits))))
+
+
 def data_template(model, worlds: int):
     """One world's MuJoCo Warp data, its shared contact buffer sized for `worlds` worlds stepped in one
     call: at batch 256 hopper's worlds overflowed one world's 48 contacts and lost some."""
@@ -138,9 +152,7 @@ class BraxPipeline:
 
 def put_brax_env(env, worlds: int):
     """A Brax MJX task, in place, on MuJoCo Warp for calls of up to `worlds` worlds."""
-    from mujoco import mjx
-
     model = solver_model(env.sys.mj_model, env.sys.opt)
-    env.sys = env.sys.replace(**mjx.put_model(model, impl="warp").__dict__)
+    env.sys = env.sys.replace(**warp_model(model).__dict__)
     env._pipeline = BraxPipeline(data_template(model, worlds))
     return env

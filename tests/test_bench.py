@@ -273,7 +273,17 @@ def test_the_impls_part_without_warp_says_how_to_install_it(tmp_path, capsys, mo
     with pytest.raises(SystemExit) as stopped:
         bench.main(["--parts", "impls", "--out", str(tmp_path / "b")])
     assert stopped.value.code == 2
-    assert 'needs warp-lang: pip install "mujoco-mjx[warp]"' in capsys.readouterr().err
+    assert 'needs warp-lang: pip install "jtroac[warp]"' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stopped:  # jtroac's runs on warp alike
+        bench.main(["--parts", "brax", "--physics-impl", "warp", "--out", str(tmp_path / "b"), "--check"])
+    assert stopped.value.code == 2 and "--physics-impl warp needs warp-lang" in capsys.readouterr().err
+
+
+def test_jtroacs_runs_take_the_implementation_named(tmp_path):
+    assert bench.main(["--parts", "paper,brax", "--physics-impl", "warp", "--out", str(tmp_path / "b"), "--check"]) == 0
+    settings = dict(bench.hopper_settings(), physics_impl="warp")
+    config, _ = bench.jtroac_args("hopper", "sac", 1, epoch_steps=12800, **settings)
+    assert config.physics_impl == "warp"
 
 
 @pytest.mark.slow

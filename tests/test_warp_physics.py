@@ -101,3 +101,11 @@ def test_a_warp_run_trains_evaluates_and_resumes_to_the_run_never_stopped(tmp_pa
     returns = evaluate_run(str(tmp_path / "resumed")).returns  # the checkpoint's policies, on warp again
     for row in resumed:
         assert np.mean(returns[row["agent"]]) == pytest.approx(row["eval_return"], rel=0.05), row["agent"]
+
+
+def test_warp_keeps_quiet_about_the_iteration_limits_a_task_sets_but_not_about_lost_contacts():
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    warned = make_env("hopper", impl="warp").sys.opt._impl.warn_overflow
+    assert not warned & (OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)  # Brax's hopper: 4 on purpose
+    assert warned & OverflowType.NARROWPHASE and warned & OverflowType.NEFC
