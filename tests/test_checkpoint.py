@@ -306,7 +306,8 @@ def test_a_saved_policy_evaluates_under_other_physics_and_bad_options_are_named(
     asked = []
     make_env = jtroac.program.make_env
     monkeypatch.setattr(jtroac.config, "MJX_ENVS", jtroac.config.MJX_ENVS + ("pendulum",))
-    monkeypatch.setattr(jtroac.program, "make_env", lambda name, physics: asked.append(physics) or make_env(name))
+    monkeypatch.setattr(jtroac.program, "make_env",
+                        lambda name, physics, impl, worlds: asked.append(physics) or make_env(name))
     assert evaluate_main([str(small_run), "--episodes", "2", "--physics", "fast"]) == 0
     assert asked and set(asked) == {"fast"}  # the run trained with brax
     assert "under --physics fast" in capsys.readouterr().out

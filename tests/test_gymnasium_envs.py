@@ -101,9 +101,10 @@ def test_a_trained_policy_is_rolled_out_in_gymnasiums_own_environment_too(tmp_pa
     from jtroac.train import main as train_main
 
     out = tmp_path / "run"
+    # On MuJoCo Warp, whose trainer compiles here in a fraction of the time MJX's jax code takes.
     assert train_main(["--algo", "sac", "--env", "Hopper-v5", "--steps", "40", "--epoch-steps", "40", "--warmup", "20",
                        "--hidden", "8", "8", "--batch-size", "8", "--episode-length", "30", "--eval-episodes", "2",
-                       "--out", str(out)]) == 0
+                       "--physics-impl", "warp", "--out", str(out)]) == 0
     capsys.readouterr()
     assert evaluate_main([str(out), "--gymnasium"]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
