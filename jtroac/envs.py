@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jtroac import warp_physics
 from jtroac.brax_base import Env, State
 from jtroac.config import DMC_PREFIX, GYMNASIUM_ENVS, check, env_error, physics_error, physics_impl_error
 
@@ -64,10 +65,7 @@ def make_env(name: str, physics: str = "brax", impl: str = "jax", worlds: int = 
     `impl`ementation. Under warp, `worlds` is the most worlds (envs of all agents) one call steps."""
     error = env_error(name) or physics_error(name, physics) or physics_impl_error(name, impl)
     check(error is None, error)
-    if impl == "warp":
-        from jtroac import warp_physics
-
-        warp_physics.check_runs()
+    warp_physics.check_runs(impl)
     if name == "pendulum":
         return Pendulum()
     if name.startswith(DMC_PREFIX):
@@ -95,8 +93,6 @@ def make_env(name: str, physics: str = "brax", impl: str = "jax", worlds: int = 
             }
         )
     if impl == "warp":
-        from jtroac import warp_physics
-
         return env.put_on_warp(worlds) if name in GYMNASIUM_ENVS else warp_physics.put_brax_env(env, worlds)
     return env
 

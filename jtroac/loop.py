@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jtroac import checkpoint
+from jtroac import checkpoint, warp_physics
 from jtroac.config import Config, check, is_integer, is_number
 from jtroac.program import FINITE_STATE, compile_epoch
 from jtroac.progress import ProgressLine
@@ -206,10 +206,7 @@ def train_agents(
               f"got {agents!r}")
         agents = list(agents)
         check_fits(config, agents)
-        if config.physics_impl == "warp":  # before anything is written
-            from jtroac import warp_physics
-
-            warp_physics.check_runs()
+        warp_physics.check_runs(config.physics_impl)  # before anything is written
         for callback in callbacks:
             check(callable(callback), f"callbacks must be callables of an EpochRecord, got {callback!r}")
         # Several hosts share one run directory: the first alone owns and writes its files

@@ -33,14 +33,11 @@ def main(argv=None) -> int:
     try:
         args = cli.parse(argv)
         out = cli.out_dir(args)
-        from jtroac import loop, rundir, sharding
+        from jtroac import loop, rundir, sharding, warp_physics
 
         agents = cli.agents(args)
         config = cli.config(args, agents)
-        if config.physics_impl == "warp":
-            from jtroac import warp_physics
-
-            warp_physics.check_runs()
+        warp_physics.check_runs(config.physics_impl)
         loop.check_options(args.checkpoint_every, cli.time_limit_s(args), args.checkpoint_buffer)
         rundir.check_not_in_use(out, "--resume" if args.resume else "--out")
         rundir.check_run_dir(out, config, agents, resume=bool(args.resume))

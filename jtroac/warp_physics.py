@@ -108,8 +108,9 @@ def is_shared(path) -> bool:
     return getattr(parent, "name", None) == "_impl" and getattr(field, "name", None) in types.DATA_NON_VMAP
 
 
-def check_runs():
-    error = unavailable()
+def check_runs(impl: str = "warp"):
+    """A ConfigError (one line) where `impl` is warp and warp cannot run here."""
+    error = unavailable() if impl == "warp" else None
     check(error is None, error)
 
 
