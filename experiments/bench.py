@@ -749,8 +749,8 @@ def main(argv=None):
 
         if not mjx_warp.WARP_INSTALLED:
             parser.error(f"--parts impls: MJX's warp implementation needs warp-lang: {jtroac.warp_physics.INSTALL}")
-    if args.physics_impl == "warp" and jtroac.warp_physics.unavailable():
-        parser.error(jtroac.warp_physics.unavailable())
+    if args.physics_impl == "warp" and (error := jtroac.warp_physics.unavailable()):
+        parser.error(error)
     if args.sweep_envs < 1:
         parser.error(f"--sweep-envs must be >= 1, got {args.sweep_envs}")
     try:

@@ -104,16 +104,16 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     return epochs_done(run_dir) >= config.num_epochs
 
 
-def run_physics(run_dir: str) -> str:
-    """The solver settings and MJX implementation config.json recorded (runs before the choice of
-    implementation ran MJX's jax implementation)."""
-    config = jtroac.rundir.read_config(run_dir)["config"]
+def run_physics(saved: dict) -> str:
+    """The solver settings and MJX implementation a run's config.json (`saved`) recorded (runs
+    before the choice of implementation ran MJX's jax implementation)."""
+    config = saved["config"]
     return f"physics {config['physics']}, MJX's {config.get('physics_impl', 'jax')} implementation"
 
 
-def run_device(run_dir: str) -> str:
-    """The device (and date) config.json recorded; older runs recorded device names only."""
-    saved = jtroac.read_config(run_dir, option="--out")
+def run_device(saved: dict) -> str:
+    """The device (and date) a run's config.json (`saved`) recorded; older runs recorded device
+    names only."""
     device = saved.get("device_kind") or ", ".join(saved["devices"])
     return f"{device}, {saved['date']}" if "date" in saved else device
 
@@ -170,7 +170,7 @@ def summary_table(run_dir: str, baseline: str | None = None) -> str:
     from jtroac import statistics as st
 
     metrics = jtroac.read_metrics(run_dir)
-    device = run_device(run_dir)
+    saved = jtroac.read_config(run_dir, option="--out")
     wall = metrics.groupby("epoch")["epoch_seconds"].first().sum() + metrics["compile_seconds"].iloc[-1]
     scores = measures(metrics)
     final, area = scores["final return"], scores["area under the curve"]
@@ -212,8 +212,8 @@ def summary_table(run_dir: str, baseline: str | None = None) -> str:
     steps = int(metrics["env_steps"].max())
     lines.append("")
     lines.append(f"{steps} env steps per agent, {seeds} seed{'s' * (seeds != 1)}; wall-clock {wall / 60:.1f} min "
-                 f"for all agents of this environment (the last invocation's compile time included once) on {device}; "
-                 f"{run_physics(run_dir)}.")
+                 f"for all agents of this environment (the last invocation's compile time included once) on "
+                 f"{run_device(saved)}; {run_physics(saved)}.")
     minutes = paper_length_minutes(metrics)
     if minutes is not None and steps < PAPER_STEPS:
         lines.append(f"At the steady rate of these epochs, the paper's {PAPER_STEPS:,} env steps per agent would take "

@@ -21,7 +21,7 @@ import os
 import jax
 import jax.numpy as jnp
 
-from jtroac import contact_frames
+from jtroac import contact_frames, warp_physics
 from jtroac.brax_base import Env, State
 
 
@@ -90,8 +90,6 @@ class GymnasiumTask(Env):
     def put_on_warp(self, worlds: int) -> "GymnasiumTask":
         """This task, in place, on MuJoCo Warp for calls of up to `worlds` worlds (jtroac.warp_physics):
         the same model and solver options (--physics fast's too)."""
-        from jtroac import warp_physics
-
         model = warp_physics.solver_model(self.mj_model, self.sys.opt)
         self.sys = warp_physics.warp_model(model)
         self.warp_template = warp_physics.data_template(model, worlds)
@@ -100,8 +98,6 @@ class GymnasiumTask(Env):
     def new_data(self):
         """Fresh MJX data of this task's implementation, inside a trace."""
         from mujoco import mjx
-
-        from jtroac import warp_physics
 
         return mjx.make_data(self.sys) if self.warp_template is None else warp_physics.traced_copy(self.warp_template)
 

@@ -3,8 +3,9 @@
 The leaves of the training state and the hyperparameters carry the agent axis first, so one
 NamedSharding over a 1-D mesh ('agents') shards them; agents never communicate, so XLA runs
 each device's agents independently. The exception: MuJoCo Warp's contact buffer, one for all
-worlds (jtroac.warp_physics), which stays whole (warp runs on one device). Several hosts join with jax.distributed when the
-usual variables (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID) are set.
+worlds (jtroac.warp_physics), which stays whole (warp runs on one device). Several hosts join
+with jax.distributed when the usual variables (JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES,
+JAX_PROCESS_ID) are set.
 """
 
 from __future__ import annotations

@@ -129,7 +129,6 @@ def test_jtroac_args_makes_one_agent_per_algorithm_and_seed_of_the_sweep():
 
 
 def test_jtroac_runs_at_brax_hopper_settings_are_the_preset_and_cannot_drift_from_brax(monkeypatch):
-
     settings = bench.hopper_settings()
     config, agents = bench.jtroac_args("hopper", "sac", 1, epoch_steps=128_000, epochs=12, **settings)
     assert config == jtroac.preset_config("brax-hopper")
@@ -181,7 +180,6 @@ def test_jtroac_run_compiles_its_programs_with_the_compiler_options_it_is_given(
 def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_path, monkeypatch):
     import json
 
-
     calls = []
 
     def fake_run(env_name, algos, seeds, label, compiler_options=None, **settings):
@@ -211,7 +209,6 @@ def test_the_xla_part_times_each_run_under_each_variant_against_the_first(tmp_pa
 
 def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path, monkeypatch):
     import json
-
 
     def fake_run(env_name, algos, seeds, label, compiler_options=None, **settings):
         loops = compiler_options == list(bench.XLA_VARIANTS.values())[1]
@@ -244,7 +241,6 @@ def test_the_xla_part_is_set_against_brax_when_the_same_process_ran_it(tmp_path,
     (["--learner-agents", "1,0"], "--learner-agents: comma-separated whole numbers >= 1, got '1,0'"),
 ])
 def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, capsys):
-
     with pytest.raises(SystemExit) as stopped:
         bench.main([*options, "--out", str(tmp_path / "b")])
     assert stopped.value.code == 2 and message in capsys.readouterr().err
@@ -257,7 +253,6 @@ def test_bad_options_are_named_before_anything_runs(options, message, tmp_path, 
 
 @pytest.mark.slow
 def test_both_implementations_step_the_tasks_physics_as_c_mujoco_does():
-
     model, n_frames = bench.env_model("ant")
     assert (model.opt.iterations, model.opt.ls_iterations, n_frames) == (1, 4, 5)  # Brax's ant's own solver options
     rows = list(bench.impls("hopper", [2], steps=2, agreement_steps=4))
@@ -288,7 +283,6 @@ def test_jtroacs_runs_take_the_implementation_named(tmp_path):
 
 @pytest.mark.slow
 def test_warp_worlds_keep_their_contacts_at_a_batch_that_outgrows_one_worlds_buffer():
-
     model, n_frames = bench.env_model("hopper")
     # hopper lands within 60 steps; 32 worlds need more than one world's 48 contacts
     assert int(bench.impl_data(model, "warp", 32)._impl.naconmax) == 32 * 48

@@ -49,7 +49,8 @@ def test_a_warp_run_over_several_devices_is_refused_in_one_line(monkeypatch):
 def test_the_shared_contact_buffer_is_told_apart_by_its_path():
     from mujoco import mjx
 
-    model = warp_physics.solver_model(make_env("hopper").sys.mj_model, make_env("hopper").sys.opt)
+    env = make_env("hopper")
+    model = warp_physics.solver_model(env.sys.mj_model, env.sys.opt)
     data = warp_physics.data_template(model, worlds=5)
     shared = {jax.tree_util.keystr(path) for path, _ in jax.tree_util.tree_flatten_with_path(data)[0]
               if warp_physics.is_shared(path)}
