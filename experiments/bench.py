@@ -204,6 +204,15 @@ def env_model(env_name: str, physics: str = "brax"):
     return jtroac.warp_physics.solver_model(raw.sys.mj_model, raw.sys.opt), int(raw._n_frames)
 
 
+def impl_model(model, impl: str):
+    """The MJX model of `model` under `impl`, as training builds it: on warp with the iteration-limit
+    warnings off. They are printed from the device for every world whose solve stops at its limit,
+    which for ant (1 iteration) is every world at every step, and that printing slows the physics."""
+    from mujoco import mjx
+
+    return jtroac.warp_physics.warp_model(model) if impl == "warp" else mjx.put_model(model, impl=impl)
+
+
 def impl_data(model, impl: str, batch: int):
     """One world's MJX data for `batch` vmapped worlds (MuJoCo Warp's contact buffer sized for them)."""
     from mujoco import mjx
@@ -225,9 +234,7 @@ def impl_env_step(mx, n_frames: int):
 def impl_rollout(model, impl: str, n_frames: int, batch: int, steps: int):
     """(rollout, start, keys): `steps` env steps (n_frames physics steps each) of `batch` envs
     under one vmap, random actions as controls, from the model's initial state jittered."""
-    from mujoco import mjx
-
-    mx = mjx.put_model(model, impl=impl)
+    mx = impl_model(model, impl)
     first = impl_data(model, impl, batch)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     start = jax.jit(jax.vmap(lambda k: first.replace(qpos=first.qpos + 0.01 * jax.random.normal(k, first.qpos.shape))))
@@ -246,9 +253,7 @@ def batch_deviation(model, impl: str, n_frames: int, batch: int, steps: int = 10
     """The largest |qpos| difference between any of `batch` vmapped worlds and a lone world after
     `steps` env steps, every world from the model's initial state under the same actions. Only
     float rounding separates them, unless the batch shares something it outgrows (a contact buffer)."""
-    from mujoco import mjx
-
-    mx = mjx.put_model(model, impl=impl)
+    mx = impl_model(model, impl)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (steps, model.nu), minval=-1, maxval=1)
 
     env_step = impl_env_step(mx, n_frames)
@@ -273,7 +278,7 @@ def impl_agreement(model, impl: str, n_frames: int, steps: int = 300, seed: int 
     import mujoco
     from mujoco import mjx
 
-    env_step = jax.jit(impl_env_step(mjx.put_model(model, impl=impl), n_frames))
+    env_step = jax.jit(impl_env_step(impl_model(model, impl), n_frames))
     rng = np.random.default_rng(seed)
     c = mujoco.MjData(model)
     c.qpos[:] = model.qpos0 + 0.01 * rng.standard_normal(model.nq)

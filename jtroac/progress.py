@@ -30,11 +30,18 @@ def group_returns(record) -> dict[str, tuple[float, float]]:
     return returns
 
 
+def returns_text(eval_return: float, train_return: float) -> str:
+    """`eval E train T`; T is `-` in an epoch where none of the group's training episodes ended
+    (halfcheetah's 1 000-step episodes end every few epochs at 120 envs)."""
+    train = f"{train_return:.1f}" if np.isfinite(train_return) else "-"
+    return f"eval {eval_return:.1f} train {train}"
+
+
 def progress_line(record) -> str:
     """One line per epoch: the mean returns of each group and the epoch's env steps per second
     summed over all agents."""
     parts = [f"epoch {record.epoch + 1}/{record.num_epochs}", f"steps {record.env_steps}"]
-    parts += [f"{name} eval {e:.1f} train {t:.1f}" for name, (e, t) in group_returns(record).items()]
+    parts += [f"{name} {returns_text(e, t)}" for name, (e, t) in group_returns(record).items()]
     parts.append(f"{record.timing['env_steps_per_s']:.0f} env steps/s")
     return " | ".join(parts)
 
@@ -88,7 +95,7 @@ class LiveProgress:
         left = (record.num_epochs - record.epoch - 1) * float(np.mean(self.epoch_seconds))
         self.bar.update(self.task, completed=record.env_steps, description=f"epoch {record.epoch + 1}/{record.num_epochs}",
                         speed=f"{record.timing['env_steps_per_s']:,.0f} env steps/s", left=duration(left))
-        self.returns.plain = "  ".join(f"{name}: eval {e:.1f} train {t:.1f}"
+        self.returns.plain = "  ".join(f"{name}: {returns_text(e, t)}"
                                        for name, (e, t) in group_returns(record).items())
         self.console.print(progress_line(record), markup=False, highlight=False)
 

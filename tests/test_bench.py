@@ -281,6 +281,15 @@ def test_jtroacs_runs_take_the_implementation_named(tmp_path):
     assert config.physics_impl == "warp"
 
 
+def test_the_benchmark_steps_warp_as_training_does_without_iteration_warnings():
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    model, _ = bench.env_model("ant")  # 1 solver iteration: every world would print at every step
+    options = bench.impl_model(model, "warp").opt._impl
+    assert options.warn_overflow & (OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS) == 0
+    assert options.warn_overflow & OverflowType.NARROWPHASE  # lost contacts are still reported
+
+
 @pytest.mark.slow
 def test_warp_worlds_keep_their_contacts_at_a_batch_that_outgrows_one_worlds_buffer():
     model, n_frames = bench.env_model("hopper")

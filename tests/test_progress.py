@@ -16,7 +16,7 @@ def test_the_progress_line_averages_seeds_per_algorithm_and_grid_point():
     summaries = {"eval_return": np.array([1.0, 3.0, 10.0, 20.0, 100.0, 300.0]),
                  "train_return": np.array([np.nan, np.nan, 1.0, np.nan, 2.0, 4.0])}
     line = progress_line(EpochRecord(0, 3, 1000, sweep, summaries, {"env_steps_per_s": 50.0}, []))
-    assert line == ("epoch 1/3 | steps 1000 | sac eval 2.0 train nan | oac-delta5 eval 15.0 train 1.0 | "
+    assert line == ("epoch 1/3 | steps 1000 | sac eval 2.0 train - | oac-delta5 eval 15.0 train 1.0 | "
                     "oac-delta10 eval 200.0 train 3.0 | 50 env steps/s")
 
 
