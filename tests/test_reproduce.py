@@ -106,25 +106,48 @@ def test_reproduce_rebuilds_the_tables_of_the_committed_records_without_training
     assert reproduce.main(argv) == 0  # its own file: written again
 
 
-# The paper's budget: hopper, SAC, OAC and TROAC x 10 seeds, 1.5M env steps, 50 evaluations, one program.
+# The paper's budget: SAC, OAC and TROAC x 10 seeds, 1.5M env steps, 50 evaluations, one program a task.
 FULL_RECORDS = os.path.join(DOCS, "runs", "2026-12-25-h200-reproduce")
 FULL = ["--num-envs", "120", "--physics-impl", "warp"]
-FULL_TABLE = ["| oac | 3534.1 [3450.0, 3569.2] | 3139.3 [2994.9, 3224.9] | 0.442 [0.427, 0.455] | 1.788 [1.777, 1.795] | - |",
-              "| troac > sac | area under the curve | 0.85 [0.63, 1.00] | reproduced |",
-              "| troac > oac | final return | 0.48 [0.22, 0.76] | undecided |",
-              "| troac < oac | discontinuity cost | 1.00 [1.00, 1.00] | reproduced |"]
+FULL_TABLES = {
+    "hopper": ["| oac | 3534.1 [3450.0, 3569.2] | 3139.3 [2994.9, 3224.9] | 0.442 [0.427, 0.455] | 1.788 [1.777, 1.795] | - |",
+               "| troac > sac | area under the curve | 0.85 [0.63, 1.00] | reproduced |",
+               "| troac > oac | final return | 0.48 [0.22, 0.76] | undecided |",
+               "| troac < oac | discontinuity cost | 1.00 [1.00, 1.00] | reproduced |"],
+    "halfcheetah": ["| troac | 12649.0 [12367.5, 12849.0] | 9428.2 [8776.5, 9848.4] | 0.477 [0.464, 0.489] | 2.500 [2.479, 2.528] | 0.0018 |",
+                    "| troac > oac | final return | 0.78 [0.54, 0.96] | reproduced |",
+                    "| troac > oac | area under the curve | 0.61 [0.34, 0.87] | undecided |",
+                    "| troac > sac | final return | 0.92 [0.78, 1.00] | reproduced |"],
+}
 
 
-def test_the_tables_of_the_paper_length_run_are_rebuilt_from_its_records(tmp_path, monkeypatch):
+def test_the_tables_of_the_paper_length_runs_are_rebuilt_from_their_records(tmp_path, monkeypatch):
+    for env in FULL_TABLES:
+        shutil.copytree(os.path.join(FULL_RECORDS, env), tmp_path / "runs" / env)
+    no_training(monkeypatch)
+    results = tmp_path / "results.md"
+    assert reproduce.main(["--envs", ",".join(FULL_TABLES), *FULL, "--out", str(tmp_path / "runs"),
+                           "--results", str(results)]) == 0
+    written = results.read_text()
+    for env, rows in FULL_TABLES.items():
+        table = written.split(f"## {env}\n")[1].split("![returns]")[0]
+        for row in rows:
+            assert row in table, (env, row)
+        assert "1500000 env steps per agent, 10 seeds;" in table and "extrapolation" not in table
+        assert "on NVIDIA H200, 2026-12-25; physics brax, MJX's warp implementation." in table
+
+
+def test_finished_runs_table_together_whichever_implementation_stepped_them(tmp_path, monkeypatch, capsys):
+    # hopper ran on MuJoCo Warp; asked with MJX's jax implementation (as ant trains), it counts as done
     shutil.copytree(os.path.join(FULL_RECORDS, "hopper"), tmp_path / "runs" / "hopper")
     no_training(monkeypatch)
     results = tmp_path / "results.md"
-    assert reproduce.main(["--envs", "hopper", *FULL, "--out", str(tmp_path / "runs"), "--results", str(results)]) == 0
-    table = results.read_text().split("## hopper\n")[1]
-    for row in FULL_TABLE:
-        assert row in table, row
-    assert "1500000 env steps per agent, 10 seeds;" in table and "extrapolation" not in table
-    assert "on NVIDIA H200, 2026-12-25; physics brax, MJX's warp implementation." in table
+    argv = ["--envs", "hopper", "--num-envs", "120", "--physics-impl", "jax", "--out", str(tmp_path / "runs")]
+    assert reproduce.main([*argv, "--results", str(results)]) == 0
+    assert "hopper: done (50 epochs)" in capsys.readouterr().out
+    assert "physics brax, MJX's warp implementation." in results.read_text()
+    assert reproduce.main([*argv, "--tau", "0.01", "--results", str(results)]) == 2  # any other difference refuses it
+    assert "the config differs from the run's: sac-seed0 --tau 0.005 -> 0.01" in capsys.readouterr().err
 
 
 def test_reproduce_never_overwrites_a_file_it_did_not_write(tmp_path, monkeypatch, capsys):
