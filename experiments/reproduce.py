@@ -77,12 +77,10 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     done, with_buffers = jtroac.rundir.progress(os.path.join(args.out, env))
     run_dir, parsed, config, agents = parse_env(env, args, done)
     check_baseline(args, env, agents)
-    if done:  # a run counts only if it is the run asked for
-        asked = config
-        if done >= config.num_epochs:  # a finished one whichever of MJX's implementations stepped it (the tables name it)
-            saved_impl = jtroac.read_config(run_dir)["config"].get("physics_impl", "jax")
-            asked = dataclasses.replace(config, physics_impl=saved_impl)
-        jtroac.rundir.check_resumable(run_dir, asked, agents)
+    if done:  # a run counts only if it is the run asked for; a finished one whichever of MJX's
+        # implementations stepped it (the tables name it), an unfinished one only if it can continue
+        finished = done >= config.num_epochs
+        jtroac.rundir.check_resumable(run_dir, config, agents, frozenset({"physics_impl"}) if finished else frozenset())
     if done >= config.num_epochs:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True

@@ -513,8 +513,10 @@ def check_run_dir(run_dir: str, config: Config, agents, resume: bool):
 RESUMABLE_CHANGES = {"total_steps"}
 
 
-def check_resumable(run_dir: str, config: Config, agents):
-    """Stops with the differing options when the run in run_dir was not made with this config."""
+def check_resumable(run_dir: str, config: Config, agents, may_differ: frozenset[str] = frozenset()):
+    """Stops with the differing options when the run in run_dir was not made with this config.
+    `may_differ`: Config fields that need not match besides RESUMABLE_CHANGES (a caller that only
+    reads a finished run, not one that continues it)."""
     from jtroac.hparams import HParams, option
     from jtroac.sweep import GRID, ignored_options, value_text
 
@@ -524,7 +526,7 @@ def check_resumable(run_dir: str, config: Config, agents):
     differences = []
     for key, value in dataclasses.asdict(config).items():
         old = old_config[key]
-        if key not in RESUMABLE_CHANGES and old != value:
+        if key not in RESUMABLE_CHANGES | may_differ and old != value:
             differences.append(f"{field_option(key)} {old} -> {value}")
     old_steps = saved["config"]["total_steps"]
     if config.total_steps < old_steps:
