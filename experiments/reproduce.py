@@ -77,11 +77,11 @@ def run_env(env: str, args, deadline: float | None) -> bool:
     done, with_buffers = jtroac.rundir.progress(os.path.join(args.out, env))
     run_dir, parsed, config, agents = parse_env(env, args, done)
     check_baseline(args, env, agents)
+    finished = done >= config.num_epochs
     if done:  # a run counts only if it is the run asked for; a finished one whichever of MJX's
         # implementations stepped it (the tables name it), an unfinished one only if it can continue
-        finished = done >= config.num_epochs
         jtroac.rundir.check_resumable(run_dir, config, agents, frozenset({"physics_impl"}) if finished else frozenset())
-    if done >= config.num_epochs:
+    if finished:
         print(f"{env}: done ({done} epochs)", flush=True)
         return True
     # An unfinished run that cannot continue exactly is refused every time: its metrics are
